@@ -21,6 +21,7 @@ import numba
 import numpy as np
 
 from .events import EVENT_DTYPE
+from .timeline import PS_PER_US, grid_origin
 
 #: SAE value of a pixel that has seen no event yet.
 EMPTY_TIME = np.iinfo(np.int64).min
@@ -174,6 +175,78 @@ def _render_kernel(x, y, p, on, off, img):
         img[yi, xi, 1] = col[1]
         img[yi, xi, 2] = col[2]
     return n_out
+
+
+@numba.njit(cache=True, nogil=True)
+def _bin_kernel(t, x, y, p, t0, dt_ps, mode, out):
+    """Count events into grid steps ``k = floor((t - t0) / dt)`` of ``out`` ``[T, C, H, W]`` (``_count_kernel``'s
+    modes); events before ``t0`` or at step ``T`` or later are left out. Returns (events outside the frame,
+    the largest step seen, -1 if none)."""
+    n_steps, _, h, w = out.shape
+    n_out = 0
+    k_max = np.int64(-1)
+    for i in range(t.shape[0]):
+        rel = (np.int64(t[i]) - t0) * np.int64(1_000_000)
+        if rel < 0:
+            continue
+        k = rel // dt_ps
+        if k > k_max:
+            k_max = k
+        if k >= n_steps:
+            continue
+        xi = np.int64(x[i])
+        yi = np.int64(y[i])
+        if xi >= w or yi >= h:
+            n_out += 1
+            continue
+        if mode == 0:
+            out[k, 0, yi, xi] += 1
+        elif mode == 1:
+            out[k, np.int64(p[i] != 0), yi, xi] += 1
+        elif mode == 2:
+            out[k, 0, yi, xi] += 1 if p[i] else -1
+        else:
+            out[k, 1 if p[i] else 0, yi, xi] = 1
+    return n_out, k_max
+
+
+def bin_events(source, width: int, height: int, dt_ps: int, t0: int | None = None, n_bins: int | None = None,
+               polarity: str | None = "split", binary: bool = False, dtype=np.int32) -> tuple[np.ndarray, int]:
+    """Events counted on a time grid: the one binning of the framework (``encoders.timeline``).
+
+    Step ``k`` holds ``t0 + k dt <= t < t0 + (k + 1) dt``; ``t0`` (us) defaults to the first event's time;
+    ``dt_ps`` is the step in picoseconds (``timeline.seconds_to_ps``). Returns ``(counts [T, C, H, W], t0)``
+    with ``T = n_bins`` when given (later events are left out), else up to the step of the last event.
+    ``polarity`` as ``count_frame`` (``None``: one channel; ``"split"``: channel = polarity; ``"signed"``);
+    ``binary=True`` marks occupancy per polarity instead (``event_frame``). ``source``: an event array, an
+    ``EventStream`` or an iterable of chunks, read once.
+    """
+    if polarity not in _COUNT_MODES:
+        raise ValueError(f"polarity must be None, 'split' or 'signed', not {polarity!r}")
+    if int(dt_ps) <= 0:
+        raise ValueError("the time step must be positive")
+    mode = 3 if binary else _COUNT_MODES[polarity]
+    channels = 2 if mode in (1, 3) else 1
+    out = np.zeros((n_bins or 0, channels, height, width), dtype)
+    origin = None if t0 is None else grid_origin(None, t0)
+    n_out, k_last = 0, -1
+    for c in iter_chunks(source):
+        if not len(c):
+            continue
+        if origin is None:
+            origin = grid_origin(c["t"][0])
+        args = (c["t"], c["x"], c["y"], c["p"], np.int64(origin), np.int64(dt_ps), mode)
+        if n_bins is None:  # the steps this chunk reaches (a counting pass into no steps), then room for them
+            k_last = max(k_last, int(_bin_kernel(*args, out[:0])[1]))
+            if k_last >= out.shape[0]:
+                grown = np.zeros((max(k_last + 1, 2 * out.shape[0]), channels, height, width), dtype)
+                grown[:out.shape[0]] = out
+                out = grown
+        n_out += _bin_kernel(*args, out)[0]
+    _outside(n_out, width, height)
+    if n_bins is None:
+        out = out[:k_last + 1]
+    return out, (0 if origin is None else origin)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -414,7 +487,7 @@ class _Filler:
         if kind == "count":
             if polarity not in _COUNT_MODES:
                 raise ValueError(f"polarity must be None, 'split' or 'signed', not {polarity!r}")
-            self.mode = _COUNT_MODES[polarity]
+            self.mode, self.polarity = _COUNT_MODES[polarity], polarity
             self.channels, self.dtype = (2 if self.mode == 1 else 1), np.int32
         elif kind == "event_frame":
             self.mode, self.channels, self.dtype = 3, 2, np.uint8
@@ -456,6 +529,12 @@ def windows(source, width: int, height: int, kind: str = "count", duration_us: i
     count windows). Windows as in ``iter_windows``.
     """
     f = _Filler(kind, width, height, **options)
+    if duration_us is not None and count is None and kind in ("count", "event_frame"):
+        if duration_us <= 0:
+            raise ValueError("duration_us must be positive")
+        out, _ = bin_events(source, width, height, int(duration_us) * PS_PER_US, t_start,
+                            polarity=getattr(f, "polarity", "split"), binary=kind == "event_frame", dtype=f.dtype)
+        return out
     spans = list(iter_windows(source, duration_us, count, t_start, drop_incomplete))
     out = np.zeros((len(spans), f.channels, height, width), f.dtype)   # one allocation, filled in place
     by_time = duration_us is not None

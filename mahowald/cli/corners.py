@@ -76,8 +76,7 @@ def cmd_corners(args):
         rec = stream.read()
         if not len(rec):
             raise CLIError(f"{args.input}: no events and no sensor size; give --width and --height")
-        width = width or int(rec.events["x"].max()) + 1
-        height = height or int(rec.events["y"].max()) + 1
+        width, height = encoders.sensor_size(rec, width, height)
         stream = encoders.EventStream.from_recording(rec, chunk_events=1 << 18)
     det = C.make_detector(args.detector, width, height, **params)
     bar = tqdm(unit="ev", unit_scale=True, disable=None, desc=f"corners ({args.detector})")

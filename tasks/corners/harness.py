@@ -39,7 +39,7 @@ def load_input(source, width=None, height=None, seed: int = 0, **scene_params):
         rec = source.events(seed=seed).read()
         return rec.events, source.width, source.height, source.truth, source.name
     if isinstance(source, encoders.Recording):
-        return source.events, width or source.width, height or source.height, None, source.path or "recording"
+        return (source.events, *encoders.sensor_size(source, width, height), None, source.path or "recording")
     if isinstance(source, np.ndarray):
         if width is None or height is None:
             raise ValueError("an event array needs width and height")
@@ -48,12 +48,8 @@ def load_input(source, width=None, height=None, seed: int = 0, **scene_params):
     if not os.path.exists(src) and src in scenes.list_scenes():
         return load_input(scenes.get(src, **scene_params), seed=seed)
     rec = encoders.read(src)
-    ev = rec.events
-    w, h = width or rec.width, height or rec.height
-    if (w is None or h is None) and len(ev):  # headerless formats: the sensor is at least this big
-        w = w or int(ev["x"].max()) + 1
-        h = h or int(ev["y"].max()) + 1
-    return ev, w, h, None, os.path.basename(src)
+    w, h = encoders.sensor_size(rec, width, height)  # headerless formats: the sensor holding every event
+    return rec.events, w, h, None, os.path.basename(src)
 
 
 def time_detector(make, events, repeats: int = 3):
