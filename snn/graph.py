@@ -22,8 +22,10 @@ Data model (what both engines and the NIR/IO code read)
   ``outputs`` (names of Output nodes), ``recurrent_edges``, ``neurons()`` (name -> population),
   ``input_shape_of(name)`` (shape of the signal arriving at a node), ``validate()`` (``shapes()`` plus
   checks: an Output exists, LI readouts feed only Outputs).
-- Node objects are shared, not copied: ``shapes()`` sets a neuron's ``shape`` in place, and
-  ``ClockedEngine.write_back()`` writes trained weights into the layers.
+- Node objects are shared, not copied: ``shapes()`` (a building step, called by the user) sets the shape
+  of a neuron created without one, in place. Engines never change the network they are given: they work
+  on ``resolved()``, a copy of the graph whose populations all have their shapes (layers, and so their
+  weights, stay the same objects: a ``ClockedEngine`` trains the network's own weight arrays).
 
 Building
 --------
@@ -44,6 +46,7 @@ Maps onto NIR with ``net.to_nir()`` / ``snn.from_nir(graph, dt=...)`` (``snn.nir
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 from .layers import Layer, Recurrent
@@ -210,6 +213,19 @@ class Network:
                 raise GraphError(f"recurrent edge {e.src!r} -> {e.dst!r}: shape {shapes[e.src]} != "
                                  f"input shape {want}")
         return shapes
+
+    def resolved(self, input_shape=None) -> "Network":
+        """A copy of the graph with every shape known, for engines: the same layer objects, the same edges,
+        populations created without a shape replaced by copies that have one; ``input_shape`` overrides
+        the input's. This network is not changed."""
+        net = Network(input_shape=self.input_shape if input_shape is None else input_shape, dt=self.dt)
+        for name, node in self.nodes.items():
+            if name != "input":
+                net.nodes[name] = dataclasses.replace(node) if isinstance(node, Neuron) and node.shape is None \
+                    else node
+        net.edges = list(self.edges)
+        net.validate()
+        return net
 
     def input_shape_of(self, name: str) -> tuple:
         """Per-sample shape of the signal arriving at node ``name``."""

@@ -17,10 +17,16 @@ Parameters: ``FastSigmoid(scale)``: 1 / (1 + scale*|x|)^2 (SuperSpike, Zenke & G
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import dataclass
 
 import numpy as np
-import torch
+
+
+def _is_tensor(x) -> bool:
+    """A torch tensor? (without importing torch: a tensor exists only once torch is imported)"""
+    torch = sys.modules.get("torch")
+    return torch is not None and isinstance(x, torch.Tensor)
 
 SURROGATE_CODES = {"fast_sigmoid": 0, "arctan": 1, "triangle": 2}
 
@@ -82,7 +88,7 @@ class ArcTan(Surrogate):
 
     def primitive(self, x):
         a = math.pi * self.scale / 2.0
-        at = torch.atan if isinstance(x, torch.Tensor) else np.arctan
+        at = sys.modules["torch"].atan if _is_tensor(x) else np.arctan
         return 0.5 + at(a * x) / a
 
 
@@ -98,14 +104,14 @@ class Triangle(Surrogate):
     def derivative(self, x):
         w = self.width
         d = 1.0 - abs(x) / w
-        return (d.clamp(min=0.0) if isinstance(x, torch.Tensor) else np.maximum(d, 0.0)) / w
+        return (d.clamp(min=0.0) if _is_tensor(x) else np.maximum(d, 0.0)) / w
 
     def primitive(self, x):
         # integral of the triangle: piecewise quadratic from 0 (x <= -w) to 1 (x >= w); C1-smooth
         w = self.width
-        if isinstance(x, torch.Tensor):
+        if _is_tensor(x):
             y = x.clamp(-w, w) / w
-            return torch.where(y < 0, 0.5 * (1 + y) ** 2, 1 - 0.5 * (1 - y) ** 2)
+            return sys.modules["torch"].where(y < 0, 0.5 * (1 + y) ** 2, 1 - 0.5 * (1 - y) ** 2)
         y = np.clip(x, -w, w) / w
         return np.where(y < 0, 0.5 * (1 + y) ** 2, 1 - 0.5 * (1 - y) ** 2)
 

@@ -157,7 +157,7 @@ def square_events():
 def _spike_set(spikes, engine, w, h, dt_us=1):
     s = spikes[spikes["node"] == engine.node_names.index("corner")]
     idx = s["index"]
-    return set(zip(np.rint(s["t"] * 1e6 / dt_us).astype(np.int64).tolist(), (idx // (w * h)).tolist(),
+    return set(zip((s["t"] // dt_us).tolist(), (idx // (w * h)).tolist(),
                    ((idx // w) % h).tolist(), (idx % w).tolist()))
 
 
@@ -181,8 +181,8 @@ def test_event_engine_runs_the_network_to_the_same_corners(square_events):
 @pytest.mark.slow
 def test_clocked_engine_runs_the_network_to_the_same_corners(square_events):
     import torch
+    from snn.bridge import to_input
     from snn.engines import ClockedEngine
-    from snn.engines.event import events_to_raster
     w = h = 24
     ev = square_events
     # a 0.5 ms grid (240 steps) keeps the 1240-channel latch layer affordable on a CPU; the latches hold
@@ -192,7 +192,7 @@ def test_clocked_engine_runs_the_network_to_the_same_corners(square_events):
     mask = SpikingCorners(w, h, params).process(ev)
     assert mask.sum() > 20
     n_steps = int(ev["t"][-1] // dt_us) + 1
-    x = torch.from_numpy(events_to_raster(ev, (2, h, w), params.dt, n_steps))[:, None]
+    x = to_input(ev, (2, h, w), params.dt, t0=0, n_steps=n_steps).tensor()
     eng = ClockedEngine(build_network(w, h, params), dt=params.dt, keep_state=True)
     with torch.no_grad():  # in blocks of 60 steps (state kept between them)
         out = np.concatenate([eng.run(x[k:k + 60])[:, 0].numpy() for k in range(0, n_steps, 60)])

@@ -244,16 +244,21 @@ def test_batch_elements_are_independent():
     torch.testing.assert_close(eng.run(x[:, 1:2]), y[:, 1:2])
 
 
-def test_write_back_and_training_step_changes_weights():
+def test_training_step_changes_the_network_weights_without_write_back():
+    # one copy of the weights: the optimiser's step is in the network at once; write_back() is a no-op
     net = snn.Sequential(snn.Linear(5, 2, seed=2), snn.LIF(), input_shape=(5,))
     eng = ClockedEngine(net, dt=DT)
     opt = torch.optim.SGD(eng.parameters(), lr=0.5)
-    eng.run(spikes((10, 2, 5), 0.5) * 2).sum().backward()
-    opt.step()
     before = net.nodes["0"].weight.copy()
-    eng.write_back()
-    assert not np.array_equal(before, net.nodes["0"].weight)
+    eng.run(spikes((10, 2, 5), 0.5) * 2).sum().backward()
+    grad = eng.weights["n1_0"].grad.numpy().copy()
+    assert np.any(grad != 0)
+    opt.step()
+    np.testing.assert_allclose(net.nodes["0"].weight, before - 0.5 * grad, rtol=0, atol=1e-6)
     np.testing.assert_array_equal(net.nodes["0"].weight, eng.weights["n1_0"].detach().numpy())
+    after = net.nodes["0"].weight.copy()
+    assert eng.write_back() is net
+    np.testing.assert_array_equal(net.nodes["0"].weight, after)
 
 
 def test_graph_errors():

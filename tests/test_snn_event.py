@@ -1,5 +1,8 @@
 """The event engine in exact mode: hand-computed and analytic spike times, counts, chunked feeding,
-convergence to the clocked engine as dt shrinks, queue and buffer growth, bad input."""
+convergence to the clocked engine as dt shrinks, queue and buffer growth, bad input.
+
+Spike times are microseconds on the input's clock (``t``) plus picoseconds (``t_ps``);
+``encoders.timeline.seconds`` turns them into float seconds for the analytic comparisons."""
 import math
 
 import numpy as np
@@ -10,9 +13,11 @@ from scipy.optimize import brentq
 import snn
 from encoders.errors import TimeOrderError
 from encoders.events import make_events
+from encoders.timeline import seconds
+from snn.bridge import to_input
 from snn.engines import _event_heap as eh
 from snn.engines.clocked import ClockedEngine
-from snn.engines.event import EventEngine, events_to_raster, make_spikes
+from snn.engines.event import EventEngine, make_spikes
 
 
 def one_to_n(weights, neuron, **kw):
@@ -28,8 +33,9 @@ def test_lif_spike_times_and_potential_by_hand():
     d = math.exp(-1e-3 / tau)
     # neuron 0: 0.625, then 0.625 d + 0.625 = 1.19 > 1 fires at 2 ms, then 0.625 at 3 ms
     # neuron 1: 0.3125 (1 + d + d^2) = 0.848: never; neuron 2 fires at every input
-    want = {(0.001, 2), (0.002, 0), (0.002, 2), (0.003, 2)}
-    assert {(round(t, 9), i) for t, i in zip(sp["t"], sp["index"])} == want
+    want = {(1000, 2), (2000, 0), (2000, 2), (3000, 2)}
+    assert {(int(t), int(i)) for t, i in zip(sp["t"], sp["index"])} == want
+    assert np.all(sp["t_ps"] == 0) and eng.t0 == 1000  # the origin: the first input's time
     assert eng.node_names[sp["node"][0]] == "1"
     v1 = 0.3125 * (1 + d + d * d) * math.exp(-0.5e-3 / tau)
     np.testing.assert_allclose(eng.potential("1", t=3500), [0.625 * math.exp(-0.5e-3 / tau), v1, 0.0],
@@ -50,7 +56,7 @@ def test_counts_one_input_to_n_synapses():
     sp = eng.run(make_events([10, 20], [2, 0], [2, 0], [0, 0]))
     assert eng.counts["synaptic_events"] == 18 + 8
     assert eng.counts["spikes"] == len(sp) == 18 + 8  # IF, threshold 0.5: every input makes a spike
-    assert sorted(sp["index"][np.isclose(sp["t"], 2e-5)] % 25) == [0, 0, 1, 1, 5, 5, 6, 6]
+    assert sorted(sp["index"][sp["t"] == 20] % 25) == [0, 0, 1, 1, 5, 5, 6, 6]
 
 
 def test_cubalif_crossing_between_inputs_matches_the_closed_form_root():
@@ -71,7 +77,7 @@ def test_cubalif_crossing_between_inputs_matches_the_closed_form_root():
         i *= math.exp(-s / ts_)
         want.append(t)
     assert len(want) >= 3
-    np.testing.assert_allclose(sp["t"], want, rtol=0, atol=1e-11)
+    np.testing.assert_allclose(seconds(sp["t"], sp["t_ps"]), want, rtol=0, atol=1e-11)
 
 
 def test_alif_fires_again_when_its_threshold_relaxes():
@@ -80,23 +86,33 @@ def test_alif_fires_again_when_its_threshold_relaxes():
     sp = EventEngine(net).run(make_spikes([1000], [0]), until_t=40_000)
     # fires at 1 ms (v = 3), keeps v = 2 and a = 1; fires again once 2 e^{-s/tau} > 1 + 1.5 e^{-s/ta}
     s2 = brentq(lambda s: 2 * math.exp(-s / tau) - 1 - beta * math.exp(-s / ta), 1e-6, 0.1, xtol=1e-15)
-    assert sp["t"][0] == pytest.approx(1e-3, abs=1e-12)
-    assert sp["t"][1] == pytest.approx(1e-3 + s2, abs=1e-11)
+    t = seconds(sp["t"], sp["t_ps"])
+    assert t[0] == pytest.approx(1e-3, abs=1e-12)
+    assert t[1] == pytest.approx(1e-3 + s2, abs=1e-11)
 
 
 def test_bias_current_makes_a_lif_fire_periodically_without_input():
     tau = 10e-3
     net = one_to_n([0.0], snn.LIF(tau=tau, r=1.0, threshold=1.0), bias=np.array([2.0]))
-    sp = EventEngine(net).run(make_spikes(np.zeros(0, np.int64), np.zeros(0, np.int64)), until_t=50_000)
+    eng = EventEngine(net, t0=0)  # at rest at t = 0: no input fixes the origin here
+    sp = eng.run(make_spikes(np.zeros(0, np.int64), np.zeros(0, np.int64)), until_t=50_000)
     period = tau * math.log(2.0 / (2.0 - 1.0))  # v relaxes to v_inf = r * c = 2 from 0
-    np.testing.assert_allclose(sp["t"], period * np.arange(1, 8), atol=1e-11)
+    np.testing.assert_allclose(seconds(sp["t"], sp["t_ps"]), period * np.arange(1, 8), atol=1e-11)
+    # without t0 the first flush starts the network: at rest at 10 ms, the same train 10 ms later
+    late = EventEngine(net).run(make_spikes(np.zeros(0, np.int64), np.zeros(0, np.int64)), until_t=10_000)
+    assert len(late) == 0
+    shifted = EventEngine(net)
+    shifted.flush(10_000)
+    sp2 = shifted.flush(60_000)
+    np.testing.assert_array_equal(sp2["t"] - 10_000, sp["t"])
+    np.testing.assert_array_equal(sp2["t_ps"], sp["t_ps"])
 
 
 def test_refractory_period_drops_inputs():
     net = one_to_n([1.2], snn.LIF(tau=1.0, r=1.0, refractory=2e-3))
     sp = EventEngine(net).run(make_spikes([1000, 2000, 3000, 3001, 6000], [0] * 5))
     # 1 ms fires; 2 ms and 3 ms (2 ms after, inclusive) are dropped; 3.001 ms fires; 6 ms fires
-    np.testing.assert_allclose(sp["t"], [1e-3, 3.001e-3, 6e-3], atol=1e-12)
+    np.testing.assert_array_equal(sp["t"], [1000, 3001, 6000])
 
 
 def _rich_net(rng):
@@ -145,17 +161,18 @@ def test_chunked_feeding_equals_one_shot(mode):
 
 
 def _first_spike_error(net, ev, dts, until_us):
-    exact = EventEngine(net, record="all").run(ev, until_t=until_us)
+    exact = EventEngine(net, record="all", t0=0).run(ev, until_t=until_us)
+    t_exact = seconds(exact["t"], exact["t_ps"])
     errs = []
     for dt in dts:
         n = int(round(until_us * 1e-6 / dt)) + 1
-        x = events_to_raster(ev, net.input_shape, dt, n)
+        x = to_input(ev, net, dt, t0=0, n_steps=n)
         with torch.no_grad():
-            out = ClockedEngine(net, dt=dt).run(torch.from_numpy(x)[:, None])[:, 0].numpy()
+            out = ClockedEngine(net, dt=dt).run(x.tensor())[:, 0].numpy()
         d = []
         for j in range(out.shape[1]):
             tc = np.nonzero(out[:, j])[0] * dt
-            te = exact["t"][exact["index"] == j]
+            te = t_exact[exact["index"] == j]
             m = min(len(tc), len(te))
             d.extend(np.abs(tc[:m] - te[:m]))
             d.extend([dt * 10] * abs(len(tc) - len(te)))  # a missing / extra spike counts as a big error
@@ -178,17 +195,18 @@ def test_exact_spike_times_converge_to_clocked_as_dt_shrinks(neuron):
 
 def test_heap_pops_in_time_then_insertion_order():
     rng = np.random.default_rng(7)
-    ht, hi, hw, hs = eh.new_heap(16)
+    q = eh.new_queue(16)
     keys = rng.integers(0, 50, 300)
     pushed = []
     for k, t in enumerate(keys):
-        if ht.shape[0] - hs[0] == 0:
-            ht, hi, hw, hs = eh.grow(ht, hi, hw, hs)
-        assert eh.heap_push(ht, hi, hw, hs, int(t), k, 0, 0, float(k))
+        if eh.free(q) == 0:
+            q = eh.grow(q)
+        assert eh.push(q, int(t), k, 0, 0, float(k))
         pushed.append((int(t), k))
-    out = [eh.heap_pop(ht, hi, hw, hs)[:2] for _ in range(len(keys))]
+    assert not eh.push(eh.new_queue(16)._replace(size=np.array([16, 0])), 0, 0, 0, 0, 0.0)  # full: refused
+    out = [eh.pop(q)[:2] for _ in range(len(keys))]
     assert [(int(t), int(a)) for t, a in out] == sorted(pushed)
-    assert hs[0] == 0 and eh.heap_top_time(ht, hs) == eh.EMPTY
+    assert q.size[0] == 0 and eh.top_time(q) == eh.EMPTY
 
 
 def test_bad_input_is_refused_clearly():

@@ -1,14 +1,13 @@
-"""The event engine's fast paths (``_event_fast``) give exactly what its general path gives.
+"""The event engine's fused paths give exactly what its general path gives.
 
-``EventEngine(..., fast=False)`` runs every projection through the general walk + delivery and every
-population through the general threshold loop; the default takes the fused conv paths and the
-register-held threshold test. Both must produce the same spikes (times, order, indices), the same
-counts and bit-identical membranes, on networks that exercise every branch: strides, dilation,
-groups, pooling, refractoriness, subtractive reset, chained convolutions (spikes of a hidden layer
-take the fused path too), LI readouts, elapsed times on and off the microsecond grid and beyond the
-memo table, tiny queue/output buffers (resumption inside the fast loops). The group loop
-(``conv_lif_groups``: input -> one conv/pool -> terminal LIF) is checked the same way, fed in chunks,
-and against the clocked engine; the one-pass camera-event indices against hand-computed ones.
+``EventEngine(..., fast=False)`` sends every projection through the operator chain and buffers and
+computes every decay with ``math.exp``; the default walks a single conv / pool's tap table straight into
+its targets and memoises LIF decay factors. Both must produce the same spikes (times, order, indices),
+the same counts and bit-identical membranes, on networks that exercise every branch: strides, dilation,
+groups, pooling, refractoriness, subtractive reset, chained convolutions (spikes of a hidden layer take
+the fused path too), LI readouts, elapsed times on and off the microsecond grid and beyond the memo table,
+tiny queue/output buffers (resumption inside the loops); the benchmark's network against the clocked
+engine; the one-pass camera-event indices against hand-computed ones.
 """
 import math
 
@@ -16,8 +15,10 @@ import numpy as np
 import pytest
 
 import snn
+from encoders.errors import TimeOrderError
 from encoders.events import make_events
-from snn.engines import _event_fast as ff
+from snn.bridge import spikes_to_raster, to_input
+from snn.engines import _event_exact as ex
 from snn.engines.event import EventEngine, make_spikes
 
 
@@ -50,15 +51,12 @@ def _both(net, events, until, record="all", **kw):
 
 def test_fast_paths_are_taken():
     net = _net(np.random.default_rng(0))
-    exact = EventEngine(net)
-    assert set(exact.proj_fast.tolist()) == {ff.CONV_LIF, ff.GENERAL}  # l1 -> c3 -> LI is fused too
-    assert int(np.sum(exact.proj_fast == ff.CONV_LIF)) == 4  # c1, c2, c3 (into the LI), c4; pool -> IF is not
-    pop_fast = dict(zip(exact.node_names, exact.pop_fast))
-    assert pop_fast["l3"] == 1 and pop_fast["if1"] == 1
-    assert pop_fast["l1"] == 0 and pop_fast["l2"] == 0 and pop_fast["ro"] == 0  # projections out; LI
-    clocked = EventEngine(net, mode="clocked", dt=1e-3)
-    assert int(np.sum(clocked.proj_fast == ff.CONV_ACC)) == 5  # c1, c2, pool, c3, c4
-    assert not np.any(EventEngine(net, fast=False).proj_fast)
+    for mode in ("exact", "clocked"):
+        paths = EventEngine(net, mode=mode, dt=1e-3).paths
+        assert paths == {"input -> c1 -> l1": "taps", "input -> c4 -> l3": "taps", "l1 -> c2 -> l2": "taps",
+                         "l1 -> c3 -> ro": "taps", "l2 -> pool -> if1": "taps"}
+    assert set(EventEngine(net, fast=False).paths.values()) == {"general"}
+    assert EventEngine(net).program.n_memo == 4 and EventEngine(net, fast=False).program.n_memo == 0
 
 
 @pytest.mark.parametrize("mode", ["exact", "clocked"])
@@ -101,7 +99,7 @@ def test_decay_memo_holds_what_exp_returns():
     eng = EventEngine(net)
     t = np.array([0, 3, 250, 251, 9_000, 40_000])
     eng.run(make_spikes(t, np.full(t.size, 14)))
-    tab = eng._tab[1]
+    tab = eng._memo[0]
     filled = np.flatnonzero(~np.isnan(tab))
     assert set(filled.tolist()) >= {3, 247, 1, 8_749}  # elapsed whole microseconds seen (< 16384)
     for k in filled:
@@ -109,8 +107,7 @@ def test_decay_memo_holds_what_exp_returns():
 
 
 def _input_conv_net(rng, kind):
-    """The input's only projection is one conv / pool into a terminal LIF: whole time groups of
-    input events take ``conv_lif_groups``."""
+    """The input's only projection is one conv / pool into a terminal LIF (the camera front end)."""
     if kind == "conv":  # the benchmark's case, with a subtractive reset: queued crossing checks too
         layer = snn.Conv2d(weight=rng.uniform(-0.3, 1.0, (3, 2, 3, 3)), bias=None, padding=1)
         pop = snn.LIF(tau=5e-3, r=5e-3, threshold=1.1, refractory=1e-3, reset="subtract")
@@ -139,17 +136,16 @@ def test_input_group_loop_equals_general_fed_in_chunks_with_tiny_buffers(kind):
     b = gen.run(ev, until_t=80_000)
     assert len(b) > 300
     cuts = np.unique(np.append(rng.choice(np.arange(1, n), 12, replace=False), 730))  # one inside the burst
-    # 16/8 entries: every group is too big for the group loop (run_exact does it, resuming); 64/64: the
-    # group loop runs and stops before the groups that might not fit; default: it runs almost everywhere
+    # 16/8 entries: the loops stop and resume inside groups; 64/64 sometimes; default: hardly ever
     for heap, out in [(16, 8), (64, 64), (1 << 16, 1 << 16)]:
         fast = EventEngine(net, heap_capacity=heap, out_capacity=out)
-        assert fast.input_groups_fast and not gen.input_groups_fast
         a = np.concatenate([fast.feed(c) for c in np.split(ev, cuts)] + [fast.flush(80_000)])
         np.testing.assert_array_equal(a, b)
         assert fast.counts == gen.counts
         np.testing.assert_array_equal(fast.potential("1", t=81_000), gen.potential("1", t=81_000))
     if kind == "conv":  # spikes at the end of refractoriness, between inputs: the queue interleaved
-        assert not np.all(np.isin(np.rint(b["t"] * 1e12), np.rint(t * 1e6)))
+        spike_ps = (b["t"] - fast.t0) * 1_000_000 + b["t_ps"]
+        assert not np.all(np.isin(spike_ps, np.rint((t - fast.t0) * 1e6).astype(np.int64)))
 
 
 def test_input_group_loop_on_grid_matches_the_clocked_engine():
@@ -158,7 +154,6 @@ def test_input_group_loop_on_grid_matches_the_clocked_engine():
     import torch
 
     from snn.engines.clocked import ClockedEngine
-    from snn.engines.event import events_to_raster, spikes_to_raster
 
     rng = np.random.default_rng(6)
     net = snn.Sequential(snn.Conv2d(weight=rng.integers(-4, 12, (4, 2, 3, 3)) / 16, bias=None, padding=1),
@@ -166,12 +161,11 @@ def test_input_group_loop_on_grid_matches_the_clocked_engine():
     n, steps, dt = 3000, 40, 1e-3
     t = np.sort(rng.integers(0, steps - 1, n)) * 1000
     ev = make_events(t, rng.integers(0, 12, n), rng.integers(0, 10, n), rng.integers(0, 2, n))
-    eng = EventEngine(net)
-    assert eng.input_groups_fast
+    eng = EventEngine(net, t0=0)
     got = spikes_to_raster(eng.run(ev, until_t=(steps - 1) * 1000), eng, "1", steps, dt=dt)
-    x = events_to_raster(ev, net.input_shape, dt, steps)
+    x = to_input(ev, net, dt, t0=0, n_steps=steps)
     with torch.no_grad():
-        _, rec = ClockedEngine(net, dt=dt).run(torch.from_numpy(x)[:, None], record=["1"])
+        _, rec = ClockedEngine(net, dt=dt).run(x.tensor(), record=["1"])
     ref = rec["1"]["output"][:, 0].numpy()
     assert ref.sum() > 100
     np.testing.assert_array_equal(got, ref)
@@ -179,9 +173,8 @@ def test_input_group_loop_on_grid_matches_the_clocked_engine():
 
 @pytest.mark.parametrize("shape", [(2, 7, 9), (1, 7, 9), (7, 9)])
 def test_camera_event_indices_in_one_pass(shape):
-    """``input_indices``' numba pass for integer camera events: ps times and C-order indices
+    """``input_indices``' numba pass for integer camera events: ps after the origin and C-order indices
     ``(p, y, x)`` / ``(y, x)`` as computed here by hand, the numpy path's errors."""
-    from encoders.errors import TimeOrderError
     from snn.engines.event import input_indices
 
     rng = np.random.default_rng(7)
@@ -189,10 +182,14 @@ def test_camera_event_indices_in_one_pass(shape):
     t = np.sort(rng.integers(0, 10 ** 7, n))
     x, y, p = rng.integers(0, 9, n), rng.integers(0, 7, n), rng.integers(0, 2, n)
     ev = make_events(t, x, y, p)
-    t_ps, idx = input_indices(ev, shape)
+    t_ps, idx = input_indices(ev, shape, origin=int(t[0]))
     want = (p * 63 + y * 9 + x) if len(shape) == 3 and shape[0] == 2 else (y * 9 + x)
     assert t_ps.dtype == np.int64 and idx.dtype == np.int64
-    np.testing.assert_array_equal(t_ps, t * 1_000_000)
+    np.testing.assert_array_equal(t_ps, (t - t[0]) * 1_000_000)
+    with pytest.raises(TimeOrderError, match="origin"):
+        input_indices(ev, shape, origin=int(t[0]) + 1)  # an event before the origin
+    with pytest.raises(ValueError, match="53 days"):
+        input_indices(ev, shape, origin=int(t[0]) - 60 * 86_400 * 10**6)
     np.testing.assert_array_equal(idx, want)
     bad = ev.copy()
     bad["x"][10] = 9

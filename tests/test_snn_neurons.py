@@ -10,11 +10,12 @@ from hypothesis import strategies as st
 
 import snn
 from snn.engines.clocked_neurons import Population
-from snn.neurons.alif import alif_advance, alif_first_crossing_step
-from snn.neurons.base import apply_reset, first_step_above
-from snn.neurons.cubalif import cubalif_advance, cubalif_first_crossing_step
-from snn.neurons.integrate_fire import if_advance, if_first_crossing_step
-from snn.neurons.lif import lif_advance, lif_first_crossing_step, lif_receive
+from snn.neurons import rules
+from snn.neurons.alif import alif_advance, alif_margin
+from snn.neurons.base import MARGIN_NONE, apply_reset, first_positive
+from snn.neurons.cubalif import cubalif_advance, cubalif_margin
+from snn.neurons.integrate_fire import if_advance, if_margin
+from snn.neurons.lif import lif_advance, lif_margin, lif_receive
 
 DT = 1e-3
 
@@ -186,7 +187,7 @@ def test_parameter_validation():
 
 def test_event_rules_match_closed_forms_and_rk4():
     assert lif_advance(1.0, 3e-3, 5e-3, 0.2) == pytest.approx(0.2 + 0.8 * math.exp(-0.6))
-    assert lif_receive(0.1, 0.02, 0.5, 5e-3) == pytest.approx(0.1 + 2.0)
+    assert lif_receive(0.1, 0.02, 0.5 / 5e-3) == pytest.approx(0.1 + 2.0)  # gain r/tau
     assert if_advance(0.1, 2e-3, 2.0, 3.0) == pytest.approx(0.112)
     v, a = alif_advance(1.0, 2.0, 1e-3, 5e-3, 20e-3, 0.0)
     assert (v, a) == pytest.approx((math.exp(-0.2), 2.0 * math.exp(-0.05)))
@@ -210,44 +211,68 @@ def test_event_advance_equals_clocked_steps():
         assert cubalif_advance(i0, 0.0, k * DT, ts, tm, 1.0, 0.0, 0.0)[1] == pytest.approx(v[k, 0], rel=1e-5)
 
 
-def _brute_first(fun, n):
-    for k in range(1, n + 1):
-        if fun(k * DT) > 0:
-            return k
-    return -1
+def _brute_first(fun, horizon, n=200_000):
+    """First time in (0, horizon] with fun > 0 on a fine scan, or inf."""
+    ts = np.linspace(horizon / n, horizon, n)
+    above = np.flatnonzero(fun(ts) > 0)
+    return ts[above[0]] if above.size else np.inf
 
 
 @settings(max_examples=60, deadline=None)
-@given(c=st.floats(-2, 2), a=st.floats(-3, 3), b=st.floats(-3, 3), t1=st.floats(1e-3, 5e-2),
-       t2=st.floats(1e-3, 5e-2), n=st.integers(0, 80))
-def test_first_step_above_matches_scan(c, a, b, t1, t2, n):
-    def fun(t):
-        return c + a * math.exp(-t / t1) + b * math.exp(-t / t2)
-    got = first_step_above(c, a, t1, b, t2, n, DT)
-    want = _brute_first(fun, n)
-    if got != want:  # only a value within rounding of zero may differ
-        k = want if want > 0 else got
-        assert abs(fun(k * DT)) < 1e-9
+@given(c=st.floats(-2, 0), a=st.floats(-3, 3), b=st.floats(-3, 3), t1=st.floats(1e-3, 5e-2),
+       t2=st.floats(1e-3, 5e-2))
+def test_first_positive_matches_a_scan(c, a, b, t1, t2):
+    # the root finder every model's crossing prediction uses, on margins c + a e^{-s/t1} + b e^{-s/t2}
+    # that start at or below zero
+    a = min(a, -c - b) if c + a + b > 0 else a
+
+    def fun(s):
+        return c + a * np.exp(-s / t1) + b * np.exp(-s / t2)
+    got = first_positive(0, a, b, c, t1, t2, 0.2)
+    want = _brute_first(fun, 0.2)
+    if np.isinf(want):
+        assert np.isinf(got) or abs(fun(got)) < 1e-6  # a touch of zero the scan missed
     else:
-        assert got == want
+        assert got == pytest.approx(want, abs=2e-6)
+        assert fun(got) > 0 and fun(got - 1e-9) <= 1e-6
 
 
-def test_first_crossing_helpers():
-    # LIF with bias above threshold: crossing at tau*ln(v_inf/(v_inf - th)) from 0
-    k = lif_first_crossing_step(0.0, 100, DT, 10e-3, 1.7, 1.0)
-    assert k == math.ceil(10e-3 * math.log(1.7 / 0.7) / DT)
-    assert lif_first_crossing_step(0.5, 100, DT, 10e-3, 0.9, 1.0) == -1
-    assert if_first_crossing_step(0.0, 100, DT, 1.0, 100.0, 1.0) == 11  # 0.1 per step, strictly above 1
-    # CubaLIF: after a current kick the membrane rises, peaks and falls
+def test_each_model_predicts_its_first_crossing():
+    # LIF with bias above threshold: crossing at tau ln(v_inf / (v_inf - th)) from rest at 0
+    kind, *m = lif_margin(0.0, 1.7, 10e-3, 1.0)
+    assert first_positive(kind, *m, 1.0) == pytest.approx(10e-3 * math.log(1.7 / 0.7), abs=1e-12)
+    assert lif_margin(0.5, 0.9, 10e-3, 1.0)[0] == MARGIN_NONE  # relaxes below threshold: never
+    kind, *m = if_margin(0.0, 1.0, 100.0, 1.0)  # rises 100 per second: above 1 after 10 ms
+    assert first_positive(kind, *m, 1.0) == pytest.approx(0.01, abs=1e-12)
+    # CubaLIF: after a current kick the membrane rises, peaks and falls; the root of its closed form
     i0 = 3.0 / 3e-3
-    k = cubalif_first_crossing_step(i0, 0.0, 100, DT, 3e-3, 8e-3, 1.0, 0.0, 0.0, 1.0)
-    want = _brute_first(lambda t: cubalif_advance(i0, 0.0, t, 3e-3, 8e-3, 1.0, 0.0, 0.0)[1] - 1.0, 100)
-    assert k == want and k > 0
-    assert cubalif_first_crossing_step(i0, 0.0, 100, DT, 3e-3, 8e-3, 1.0, 0.0, 0.0, 1e4) == -1
-    # ALIF: threshold relaxing below a constant membrane
-    k = alif_first_crossing_step(1.2, 1.0, 200, DT, 5e-3, 20e-3, 1.2, 1.0, 0.5)
-    assert k == math.ceil(-20e-3 * math.log(0.2 / 0.5) / DT)
+    kind, *m = cubalif_margin(i0, 0.0, 3e-3, 8e-3, 1.0, 0.0, 0.0, 1.0)
+    s = first_positive(kind, *m, 1.0)
+    assert cubalif_advance(i0, 0.0, s, 3e-3, 8e-3, 1.0, 0.0, 0.0)[1] == pytest.approx(1.0, abs=1e-6)  # 1 ps of a steep rise
+    assert cubalif_advance(i0, 0.0, s * 0.999, 3e-3, 8e-3, 1.0, 0.0, 0.0)[1] < 1.0
+    kind, *m = cubalif_margin(i0, 0.0, 3e-3, 8e-3, 1.0, 0.0, 0.0, 1e4)
+    assert np.isinf(first_positive(kind, *m, 1.0))
+    # equal time constants take the (A + B s) e^{-s/tau} form
+    kind, *m = cubalif_margin(i0, 0.0, 8e-3, 8e-3, 1.0, 0.0, 0.0, 1.0)
+    s = first_positive(kind, *m, 1.0)
+    assert cubalif_advance(i0, 0.0, s, 8e-3, 8e-3, 1.0, 0.0, 0.0)[1] == pytest.approx(1.0, abs=1e-6)
+    # ALIF: threshold 1 + 0.5 a relaxing below a constant membrane 1.2 (v_inf = 1.2)
+    kind, *m = alif_margin(1.2, 1.0, 1.2, 5e-3, 20e-3, 1.0, 0.5)
+    assert first_positive(kind, *m, 1.0) == pytest.approx(-20e-3 * math.log(0.2 / 0.5), abs=1e-11)
     assert apply_reset(1.7, 1.0, 0.2, 0) == pytest.approx(0.9) and apply_reset(1.7, 1.0, 0.2, 1) == 0.2
+
+
+def test_rules_dispatch_to_the_models_functions():
+    # the engines' dispatcher gives what each model's own function gives
+    from snn.engines._event_compile import _event_table
+    net = snn.Sequential(snn.Linear(weight=np.ones((3, 1)), bias=np.array([0.2, 0.0, 0.1])),
+                         snn.CubaLIF(tau_syn=3e-3, tau_mem=8e-3, r=2.0, w_in=1.5, v_leak=0.1), input_shape=(1,))
+    node = net.resolved().nodes["1"]
+    par = _event_table(node, np.array([0.2, 0.0, 0.1]))
+    v, i, a = rules.advance(node.code, par, 0, 0.3, 40.0, 0.0, 2e-3)
+    assert (i, v) == cubalif_advance(40.0, 0.3, 2e-3, 3e-3, 8e-3, 2.0, 0.1, 1.5 * 0.2)
+    assert rules.receive(node.code, par[0, rules.P_GAIN], 40.0, 0.5) == 40.0 + 1.5 / 3e-3 * 0.5
+    assert rules.receives_current(node.code)
 
 
 @pytest.mark.parametrize("sg", [snn.FastSigmoid(7.0), snn.ArcTan(1.5), snn.Triangle(0.8)])

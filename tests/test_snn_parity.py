@@ -9,8 +9,9 @@ import torch
 
 import snn
 from encoders.events import make_events
+from snn.bridge import spikes_to_raster, to_input
 from snn.engines.clocked import ClockedEngine
-from snn.engines.event import EventEngine, events_to_raster, spikes_to_raster
+from snn.engines.event import EventEngine
 
 DT = 1e-3
 
@@ -28,12 +29,14 @@ def camera_events(rng, shape, n, t_max_us, on_grid=False):
 
 
 def compare(net, events, n_steps, names, mode="clocked", method="exact"):
-    x = events_to_raster(events, net.input_shape, DT, n_steps)
+    # both on the grid from the first event's time (the default origin of both)
+    x = to_input(events, net, DT, n_steps=n_steps)
     ce = ClockedEngine(net, dt=DT, method=method)
     with torch.no_grad():
-        _, rec = ce.run(torch.from_numpy(x)[:, None], record=names)
+        _, rec = ce.run(x.tensor(), record=names)
     ee = EventEngine(net, mode=mode, dt=DT, method=method, record=names)
-    sp = ee.run(events, until_t=(n_steps - 1) * DT * 1e6)
+    sp = ee.run(events, until_t=x.t0 + (n_steps - 1) * 1000)
+    assert ee.t0 == x.t0
     total = 0
     for name in names:
         ref = rec[name]["output"][:, 0].numpy()
@@ -139,10 +142,10 @@ def test_li_readout_potential_matches_clocked_output():
                          snn.LI(tau=6e-3, r=6e-3), input_shape=(4,))
     sp = index_spikes(rng, 4, 300, 30_000)
     n_steps = 30
-    x = events_to_raster(sp, (4,), DT, n_steps)
+    x = to_input(sp, (4,), DT, t0=0, n_steps=n_steps)
     with torch.no_grad():
-        out = ClockedEngine(net, dt=DT).run(torch.from_numpy(x)[:, None])[:, 0].numpy()
-    ee = EventEngine(net, mode="clocked", dt=DT)
+        out = ClockedEngine(net, dt=DT).run(x.tensor())[:, 0].numpy()
+    ee = EventEngine(net, mode="clocked", dt=DT, t0=0)
     got = []
     for k in range(n_steps):  # step by step: sample the readout after each grid step
         chunk = sp[(sp["t"] >= k * 1000) & (sp["t"] < (k + 1) * 1000)]

@@ -6,64 +6,78 @@ neuron population becomes a *projection*: a chain of operators (``_event_fanout`
 presynaptic spike at a time, with the scalar part of its delay folded into one number. Per-element
 delays stay in the chain as DELAY stages, per-connection Linear delays as a delay table beside the
 weights. Biases become the constant current ``c`` of each population: the stateless graph evaluated
-on a zero input (as in ``snn.neurons``).
+on a zero input (as in ``snn.neurons``), computed here with numpy (the event engine needs no torch).
 
-Times: exact mode counts in picoseconds (int64), clocked mode in steps of ``dt``.
+Parameters: each population's rows of the exact-mode table ``par`` (float64, ``P_*`` columns, from
+``Neuron.event_parameters``) and of the clocked table ``cpar`` (float32, ``C_*`` columns, from
+``Neuron.clocked_coefficients``) are stored once per distinct value: one row for a uniform population
+(``ROW_SHARED``), one per channel when only the channel matters (``ROW_CHANNEL``, e.g. per-channel
+thresholds), else one per neuron. Neuron ``j`` of population ``p`` reads row ``pop_row[p]``,
+``pop_row[p] + j // pop_rdiv[p]`` or ``pop_row[p] + j``.
+
+Times: exact mode counts picoseconds (int64), clocked mode steps of ``dt``.
 """
 from __future__ import annotations
 
+from collections import namedtuple
 from dataclasses import dataclass, field
 
 import numpy as np
-import torch
-import torch.nn.functional as F
+
+from encoders.timeline import PS_PER_S
 
 from .. import layers as L
 from ..graph import GraphError, Input, Output
 from ..neurons import Neuron
-from ..neurons.base import RESET_VALUE
+from ..neurons import base as nb
+from ..neurons.rules import MODEL_CODES
 from . import _event_fanout as fo
-from . import _event_neurons as nm
 
-PS_PER_S = 10 ** 12
 MAX_CHAIN_FANOUT = 1 << 24
+ROW_SHARED, ROW_CHANNEL, ROW_NEURON = 0, 1, 2
+PATH_GENERAL, PATH_TAPS = 0, 1  # a projection through the operator chain + buffers, or one fused conv walk
 
-# clocked-mode coefficient columns
-(C_A, C_B0, C_KC, C_G, C_TH, C_VRESET, C_RHO, C_BETA, C_AS, C_KCI, C_AM, C_K, C_KCV, C_C,
- C_RESET, C_REFSTEPS) = range(16)
-NCPAR = 16
+# What the kernels get: one namedtuple of arrays (numba takes it as one argument, cheaply).
+Arrays = namedtuple("Arrays", [
+    "pop_model",   # model code (``neurons.base``), 0 = the input
+    "pop_off",     # first state index of each population (npop + 1 entries)
+    "pop_n",       # neurons per population (the input's: its size)
+    "pop_row",     # first parameter row
+    "pop_rmode",   # ROW_SHARED / ROW_CHANNEL / ROW_NEURON
+    "pop_rdiv",    # neurons per channel (ROW_CHANNEL)
+    "pop_memo",    # row of the decay memo (LIF/LI with one tau), -1 without
+    "pop_drift",   # 1 when the free evolution changes the state (0: IF without bias current)
+    "pop_cross",   # 1: crossings between inputs possible; 2: only when refractoriness ends; 0: never
+    "pop_record",  # 1 when the population's spikes are returned
+    "pp_ptr",      # out-projections of population p: pp_list[pp_ptr[p]:pp_ptr[p + 1]]
+    "pp_list",
+    "proj_dst", "proj_delay", "proj_op0", "proj_op1",
+    "proj_path",   # PATH_GENERAL / PATH_TAPS
+    "op_ip", "W", "iaux",
+    "D",           # int64 delays of DELAY stages / per-connection delays (ps or steps)
+    "par",         # exact-mode parameter rows [rows, N_EVENT_PARAMS] float64
+    "cpar",        # clocked coefficient rows [rows, N_CLOCKED_COEFS] float32
+])
 
 
 @dataclass
 class Program:
     mode: str
     dt: float | None
+    arrays: Arrays
     pop_names: list
     pop_shapes: list
-    pop_model: np.ndarray
-    pop_off: np.ndarray
-    pop_n: np.ndarray
-    pop_can_cross: np.ndarray
-    pop_record: np.ndarray
-    pop_prow: np.ndarray     # shared parameter row of a uniform population, -1 = one row per neuron
-    pop_push_bound: np.ndarray
-    par: np.ndarray          # exact-mode parameters [N, NPAR]
-    cpar: np.ndarray         # clocked-mode coefficients [N, NCPAR]
-    init: dict               # initial state arrays v, i, a
-    pp_ptr: np.ndarray       # out-projections of pop p: pp_list[pp_ptr[p]:pp_ptr[p+1]]
-    pp_list: np.ndarray
-    proj_src: np.ndarray
-    proj_dst: np.ndarray
-    proj_delay: np.ndarray   # int64, ps (exact) or steps (clocked)
-    proj_op0: np.ndarray
-    proj_op1: np.ndarray
-    op_ip: np.ndarray
-    W: np.ndarray
-    iaux: np.ndarray
-    D: np.ndarray            # int64 delays of DELAY stages / per-connection delays (ps or steps)
-    buf_size: int
-    max_push: int
+    init: dict               # initial state arrays v, i, a (float64)
+    buf_size: int            # longest fan-out of one spike through a chain (the general path's buffers)
+    max_push: int            # most queue entries one delivery or one spike can push
+    n_memo: int = 0          # rows of the decay memo
     proj_desc: list = field(default_factory=list)
+
+    def __getattr__(self, name):  # program.pop_model etc.
+        arrays = self.__dict__.get("arrays")
+        if arrays is not None and name in Arrays._fields:
+            return getattr(arrays, name)
+        raise AttributeError(name)
 
 
 def _delay_units(mode, dt, steps=None, seconds=None, what="delay"):
@@ -82,7 +96,7 @@ def _delay_units(mode, dt, steps=None, seconds=None, what="delay"):
 class _Builder:
     def __init__(self, mode, dt):
         self.mode, self.dt = mode, dt
-        self.ops, self.W, self.iaux, self.D = [], [], [], []
+        self.W, self.iaux, self.D = [], [], []
         self.nw = self.naux = self.nd = 0
 
     def add_w(self, w):
@@ -103,6 +117,12 @@ class _Builder:
         self.nd += self.D[-1].size
         return off
 
+    def conv(self, c_in, h, w, weight, **geometry):
+        ip, wts, aux = fo.make_conv_op(c_in, h, w, weight, woff=self.nw, aux=self.naux, **geometry)
+        self.add_w(wts)
+        self.add_aux(aux)
+        return ip
+
     def op_for(self, node, in_shape, sparse):
         """Operator rows for one stateless node, plus its scalar delay (mode units)."""
         if isinstance(node, L.Flatten):
@@ -115,38 +135,58 @@ class _Builder:
             n = int(np.prod(in_shape))
             ip[fo.K_KIND] = fo.DELAY
             ip[fo.K_NIN] = ip[fo.K_NOUT] = n
+            ip[fo.K_MAXFAN] = 1
             ip[fo.K_AUX] = self.add_d(np.broadcast_to(d, in_shape))
             return [ip], 0
         if isinstance(node, L.Linear):
             w = node.weight.astype(np.float64)
             if node.delay is not None:
-                ip, wt = fo.make_dense_ip(w, self.nw)
+                ip, wt = fo.make_dense_op(w, self.nw)
                 self.add_w(wt)
                 d = _delay_units(self.mode, self.dt, seconds=node.delay, what="Linear delay")
                 ip[fo.K_AUX] = self.add_d(np.ascontiguousarray(d.T))
                 ip[fo.K_DLY] = 1
                 return [ip], 0
             if sparse and np.count_nonzero(w) < 0.25 * w.size:
-                ip, wv, aux = fo.make_csr_ip(w, self.nw, self.naux)
+                ip, wv, aux = fo.make_csr_op(w, self.nw, self.naux)
                 self.add_w(wv)
                 self.add_aux(aux)
                 return [ip], 0
-            ip, wt = fo.make_dense_ip(w, self.nw)
+            ip, wt = fo.make_dense_op(w, self.nw)
             self.add_w(wt)
             return [ip], 0
         if isinstance(node, L.Conv2d):
             c, h, wd = in_shape
-            ip = fo.make_conv_ip(c, h, wd, node.out_channels, *node.kernel_size, stride=node.stride,
-                                 padding=node.padding, dilation=node.dilation, groups=node.groups)
-            ip[fo.K_WOFF] = self.add_w(node.weight.astype(np.float64))
-            return [ip], 0
+            return [self.conv(c, h, wd, node.weight, stride=node.stride, padding=node.padding,
+                              dilation=node.dilation, groups=node.groups)], 0
         if isinstance(node, L.SumPool2d):
             c, h, wd = in_shape
-            ip = fo.make_conv_ip(c, h, wd, c, *node.kernel_size, stride=node.stride, padding=node.padding,
-                                 kind=fo.POOL)
-            ip[fo.K_GROUPS] = c
-            return [ip], 0
+            return [self.conv(c, h, wd, fo.pool_weight(c, node.kernel_size), stride=node.stride,
+                              padding=node.padding, groups=c)], 0
         raise GraphError(f"the event engine does not support node {node!r}")
+
+
+# --- bias currents: the stateless graph on a zero input (numpy) ----------------------------------
+
+def _conv2d(x, weight, stride, padding, dilation, groups):
+    """A plain float64 conv2d (cross-correlation, as torch) of ``x`` [C, H, W]; run once per network."""
+    c_out, cin_g, kh, kw = weight.shape
+    c, h, w = x.shape
+    xp = np.zeros((c, h + 2 * padding[0], w + 2 * padding[1]))
+    xp[:, padding[0]:padding[0] + h, padding[1]:padding[1] + w] = x
+    ho = fo.conv_out_size(h, kh, stride[0], padding[0], dilation[0])
+    wo = fo.conv_out_size(w, kw, stride[1], padding[1], dilation[1])
+    out = np.zeros((c_out, ho, wo))
+    cout_g = c_out // groups
+    for g in range(groups):
+        xg = xp[g * cin_g:(g + 1) * cin_g]
+        wg = weight[g * cout_g:(g + 1) * cout_g]
+        for ky in range(kh):
+            for kx in range(kw):
+                y0, x0 = ky * dilation[0], kx * dilation[1]
+                patch = xg[:, y0:y0 + stride[0] * (ho - 1) + 1:stride[0], x0:x0 + stride[1] * (wo - 1) + 1:stride[1]]
+                out[g * cout_g:(g + 1) * cout_g] += np.tensordot(wg[:, :, ky, kx], patch, axes=(1, 0))
+    return out
 
 
 def _bias_currents(net, shapes):
@@ -167,17 +207,18 @@ def _bias_currents(net, shapes):
         out = None
         if isinstance(node, (L.Linear, L.Conv2d)) and node.bias is not None or x is not None:
             in_shape = net._input_shape_of(name, shapes)
-            xt = torch.zeros(in_shape, dtype=torch.float64) if x is None else x
+            xt = np.zeros(in_shape) if x is None else x
+            bias = None if getattr(node, "bias", None) is None else node.bias.astype(np.float64)
             if isinstance(node, L.Linear):
-                b = None if node.bias is None else torch.from_numpy(node.bias.astype(np.float64))
-                out = F.linear(xt, torch.from_numpy(node.weight.astype(np.float64)), b)
+                out = node.weight.astype(np.float64) @ xt + (0.0 if bias is None else bias)
             elif isinstance(node, L.Conv2d):
-                b = None if node.bias is None else torch.from_numpy(node.bias.astype(np.float64))
-                out = F.conv2d(xt[None], torch.from_numpy(node.weight.astype(np.float64)), b,
-                               node.stride, node.padding, node.dilation, node.groups)[0]
+                out = _conv2d(xt, node.weight.astype(np.float64), node.stride, node.padding, node.dilation,
+                              node.groups)
+                if bias is not None:
+                    out += bias[:, None, None]
             elif isinstance(node, L.SumPool2d):
-                out = F.avg_pool2d(xt[None], node.kernel_size, node.stride, node.padding,
-                                   divisor_override=1)[0]
+                out = _conv2d(xt, fo.pool_weight(xt.shape[0], node.kernel_size), node.stride, node.padding,
+                              (1, 1), xt.shape[0])
             elif isinstance(node, L.Flatten):
                 out = xt.reshape(shapes[name])
             else:  # Delay: a constant stays constant
@@ -189,67 +230,54 @@ def _bias_currents(net, shapes):
     for name, node in net.neurons().items():
         ins = [value(e.src) for e in net.in_edges(name)]
         ins = [x for x in ins if x is not None]
-        currents[name] = (sum(ins).reshape(-1).numpy().astype(np.float64) if ins
+        currents[name] = (np.asarray(sum(ins), np.float64).reshape(-1) if ins
                           else np.zeros(int(np.prod(shapes[name]))))
     return currents
 
 
-def _exact_params(node, c):
-    n = node.size
-    par = np.zeros((n, nm.NPAR))
-    kind = node.kind
-    get = node.param
-    if kind in ("lif", "li", "alif"):
-        par[:, nm.P_TAU] = get("tau")
-        par[:, nm.P_VLEAK] = get("v_leak")
-        par[:, nm.P_R] = get("r")
-        par[:, nm.P_GAIN] = get("r") / get("tau")
-        par[:, nm.P_VINF] = get("v_leak") + get("r") * c
-    if kind == "if":
-        par[:, nm.P_R] = get("r")
-        par[:, nm.P_GAIN] = get("r")
-    if kind == "cubalif":
-        par[:, nm.P_TAU] = get("tau_mem")
-        par[:, nm.P_TAU_SYN] = get("tau_syn")
-        par[:, nm.P_VLEAK] = get("v_leak")
-        par[:, nm.P_R] = get("r")
-        par[:, nm.P_GAIN] = get("w_in") / get("tau_syn")
-        par[:, nm.P_IINF] = get("w_in") * c
-        par[:, nm.P_VINF] = get("v_leak") + get("r") * get("w_in") * c
-    if kind == "alif":
-        par[:, nm.P_TAU_ADP] = get("tau_adapt")
-        par[:, nm.P_BETA] = get("beta")
-    if node.spiking:
-        par[:, nm.P_VTH] = get("threshold")
-        par[:, nm.P_VRESET] = get("v_reset")
-        par[:, nm.P_RESET] = node.reset_code
-    else:
-        par[:, nm.P_VTH] = np.inf
-        par[:, nm.P_RESET] = RESET_VALUE
-    par[:, nm.P_C] = c
-    par[:, nm.P_REFRAC_PS] = round(float(getattr(node, "refractory", 0.0)) * PS_PER_S)
-    return par
+# --- parameters ----------------------------------------------------------------------------------
+
+def _event_table(node, c):
+    table = np.zeros((node.size, nb.N_EVENT_PARAMS))
+    for col, values in node.event_parameters(c).items():
+        table[:, col] = np.broadcast_to(np.asarray(values, np.float64), (node.size,))
+    return table
 
 
-def _clocked_params(node, c, dt, method):
+def _clocked_table(node, c, dt, method):
     n = node.size
-    cp = np.zeros((n, NCPAR))
+    cp = np.zeros((n, nb.N_CLOCKED_COEFS), np.float32)
     co = node.clocked_coefficients(dt, method)
-    names = {"a": C_A, "b0": C_B0, "kc": C_KC, "g": C_G, "threshold": C_TH, "v_reset": C_VRESET,
-             "rho": C_RHO, "beta": C_BETA, "a_s": C_AS, "kc_i": C_KCI, "a_m": C_AM, "K": C_K, "kc_v": C_KCV}
-    for k, col in names.items():
-        if k in co:
-            cp[:, col] = np.broadcast_to(np.asarray(co[k], np.float64), (n,))
-    if node.kind == "cubalif":
-        cp[:, C_B0] = co["b0"]
-    cp[:, C_C] = c
-    cp[:, C_RESET] = node.reset_code if node.spiking else RESET_VALUE
-    cp[:, C_REFSTEPS] = node.refractory_steps(dt) if node.spiking else 0
+    f32 = {k: np.broadcast_to(np.asarray(v, np.float64), (n,)).astype(np.float32) for k, v in co.items()}
+    for k, col in nb.CLOCKED_COLUMNS.items():
+        if k in f32:
+            cp[:, col] = f32[k]
+    c32 = np.asarray(c, np.float64).astype(np.float32)
+    cp[:, nb.C_C] = c32
+    if "b0" in f32 and "kc" in f32:  # the constant part of LIF/IF/LI/ALIF's step, formed as the ClockedEngine does
+        cp[:, nb.C_CONST] = f32["b0"] + f32["kc"] * c32
+    cp[:, nb.C_RESET] = node.reset_code if node.spiking else nb.RESET_VALUE
+    cp[:, nb.C_REFSTEPS] = node.refractory_steps(dt) if node.spiking else 0
     return cp
 
 
-def compile_network(net, mode="exact", dt=None, method="exact", record=None, sparse=True) -> Program:
-    """Flatten ``net`` into a :class:`Program` for ``mode`` ("exact" or "clocked")."""
+def _row_mode(shape, rows):
+    """How a population's parameter rows can be shared: (mode, rows kept, neurons per channel)."""
+    n = rows.shape[0]
+    if n == 0 or np.all(rows == rows[0]):
+        return ROW_SHARED, rows[:1], max(n, 1)
+    if len(shape) == 3 and shape[0] > 1:
+        per = int(shape[1] * shape[2])
+        by_channel = rows.reshape(shape[0], per, -1)
+        if np.all(by_channel == by_channel[:, :1]):
+            return ROW_CHANNEL, by_channel[:, 0], per
+    return ROW_NEURON, rows, 1
+
+
+def compile_network(net, mode="exact", dt=None, method="exact", record=None, sparse=True, fast=True) -> Program:
+    """Flatten ``net`` (shapes resolved) into a :class:`Program` for ``mode`` ("exact" or "clocked").
+    ``fast=False`` sends every projection along the general path and disables the decay memo (the
+    reference the fused paths are tested against)."""
     if mode not in ("exact", "clocked"):
         raise ValueError(f"mode must be 'exact' or 'clocked', got {mode!r}")
     if mode == "clocked" and not dt:
@@ -259,7 +287,7 @@ def compile_network(net, mode="exact", dt=None, method="exact", record=None, spa
     pops = ["input"] + [n for n in order if isinstance(net.nodes[n], Neuron)]
     pid = {n: k for k, n in enumerate(pops)}
     for n in pops[1:]:
-        if net.nodes[n].kind not in nm.MODEL_CODES:
+        if net.nodes[n].kind not in MODEL_CODES:
             raise GraphError(f"the event engine does not support neuron {net.nodes[n]!r}")
     if record is None:  # populations that feed an Output
         record = [n for n in pops[1:] if any(isinstance(net.nodes[d], Output) for d in net.successors(n))]
@@ -270,7 +298,7 @@ def compile_network(net, mode="exact", dt=None, method="exact", record=None, spa
             raise GraphError(f"cannot record {r!r}: not a neuron population ({pops[1:]})")
 
     b = _Builder(mode, dt)
-    projections = []  # (src, dst, ops, delay)
+    projections = []  # (src, dst, ops, delay, description)
 
     def walk(src, name, ops, delay, desc):
         for e in net.out_edges(name):
@@ -278,12 +306,10 @@ def compile_network(net, mode="exact", dt=None, method="exact", record=None, spa
             if e.recurrent:
                 d += int(_delay_units(mode, dt, steps=1, what="recurrent edge (one step)"))
             node = net.nodes[e.dst]
-            if isinstance(node, Output):
+            if isinstance(node, (Output, Input)):
                 continue
             if isinstance(node, Neuron):
                 projections.append((src, e.dst, list(ops), d, desc + [e.dst]))
-                continue
-            if isinstance(node, Input):
                 continue
             new_ops, extra = b.op_for(node, net._input_shape_of(e.dst, shapes), sparse)
             walk(src, e.dst, ops + new_ops, d + extra, desc + [e.dst])
@@ -293,7 +319,7 @@ def compile_network(net, mode="exact", dt=None, method="exact", record=None, spa
             walk(src, src, [], 0, [src])
 
     # flatten the operator chains
-    op_rows, proj_op0, proj_op1 = [], [], []
+    op_rows, proj_op0, proj_op1, proj_path = [], [], [], []
     buf_size, max_push = 1, 1
     chain_push = []
     for src, dst, ops, d, _ in projections:
@@ -305,8 +331,8 @@ def compile_network(net, mode="exact", dt=None, method="exact", record=None, spa
             if ip[fo.K_KIND] == fo.DELAY:
                 pushes += bound
                 continue
-            bound *= max(1, fo.max_fanout(ip))
-            if ip[fo.K_DLY]:
+            bound *= max(1, int(ip[fo.K_MAXFAN]))
+            if ip[fo.K_KIND] == fo.DENSE and ip[fo.K_DLY]:
                 pushes += bound
         if bound > MAX_CHAIN_FANOUT:
             raise GraphError(f"projection {src} -> {dst}: one spike reaches up to {bound} synapses; "
@@ -316,11 +342,12 @@ def compile_network(net, mode="exact", dt=None, method="exact", record=None, spa
         max_push = max(max_push, pushes + 1)
         if mode == "exact" and d == 0 and pid[dst] <= pid[src]:
             raise GraphError(f"projection {src} -> {dst} loops back without delay")
+        one_conv = len(ops) == 1 and ops[0][fo.K_KIND] == fo.CONV
+        fits = one_conv and int(ops[0][fo.K_NOUT]) == int(np.prod(shapes[dst]))
+        proj_path.append(PATH_TAPS if fast and fits else PATH_GENERAL)
 
     nq = len(projections)
     proj_src = np.array([pid[p[0]] for p in projections], np.int64)
-    proj_dst = np.array([pid[p[1]] for p in projections], np.int64)
-    proj_delay = np.array([p[3] for p in projections], np.int64)
     npop = len(pops)
     pp_ptr = np.zeros(npop + 1, np.int64)
     for q in range(nq):
@@ -333,63 +360,64 @@ def compile_network(net, mode="exact", dt=None, method="exact", record=None, spa
 
     # populations
     currents = _bias_currents(net, shapes)
-    pop_model = np.zeros(npop, np.int64)
-    pop_n = np.zeros(npop, np.int64)
+    i64 = (lambda: np.zeros(npop, np.int64))
+    pop_model, pop_n, pop_row, pop_rmode, pop_rdiv, pop_cross, pop_record, pop_drift = (i64() for _ in range(8))
+    pop_memo = np.full(npop, -1, np.int64)
     pop_off = np.zeros(npop + 1, np.int64)
     pop_n[0] = int(np.prod(net.input_shape))
-    can_cross = np.zeros(npop, np.int64)
-    pop_record = np.zeros(npop, np.int64)
-    pars, cpars = [], []
+    par_rows, cpar_rows = [], []
     init = {"v": [], "i": [], "a": []}
+    n_rows = n_memo = 0
     for k, name in enumerate(pops[1:], start=1):
         node = net.nodes[name]
-        pop_model[k] = nm.MODEL_CODES[node.kind]
+        pop_model[k] = MODEL_CODES[node.kind]
         pop_n[k] = node.size
         c = currents[name]
-        pars.append(_exact_params(node, c))
-        cpars.append(_clocked_params(node, c, dt, method) if mode == "clocked" else np.zeros((node.size, NCPAR)))
+        par = _event_table(node, c)
+        cpar = (_clocked_table(node, c, dt, method) if mode == "clocked"
+                else np.zeros((node.size, nb.N_CLOCKED_COEFS), np.float32))
+        both = np.concatenate([par, cpar.astype(np.float64)], axis=1)
+        rmode, kept, per = _row_mode(shapes[name], both)
+        pop_row[k], pop_rmode[k], pop_rdiv[k] = n_rows, rmode, per
+        n_rows += kept.shape[0]
+        par_rows.append(kept[:, :nb.N_EVENT_PARAMS])
+        cpar_rows.append(kept[:, nb.N_EVENT_PARAMS:].astype(np.float32))
         st = node.initial_state()
         for s in ("v", "i", "a"):
             init[s].append(st.get(s, np.zeros(node.size)).astype(np.float64))
+        if fast and mode == "exact" and node.kind in ("lif", "li") and np.all(par[:, nb.P_TAU] == par[0, nb.P_TAU]):
+            pop_memo[k] = n_memo
+            n_memo += 1
+        pop_drift[k] = int(node.kind != "if" or np.any(c != 0))
         if mode == "exact" and node.spiking:
             # 1: the free trajectory can cross threshold after any input; 2: only when refractoriness
             # ends (LIF/IF without bias: a reset-by-subtraction can leave v above threshold)
             if node.kind in ("cubalif", "alif") or np.any(c != 0):
-                can_cross[k] = 1
+                pop_cross[k] = 1
             elif float(getattr(node, "refractory", 0.0)) > 0 and (
-                    node.reset_code != RESET_VALUE or np.any(node.param("v_reset") > node.param("threshold"))):
-                can_cross[k] = 2  # (a reset to a value at or below threshold never leaves v above it)
+                    node.reset_code != nb.RESET_VALUE or np.any(node.param("v_reset") > node.param("threshold"))):
+                pop_cross[k] = 2  # (a reset to a value at or below threshold never leaves v above it)
         pop_record[k] = int(name in record)
     pop_off[1:] = np.concatenate([[0], np.cumsum(pop_n[1:])])  # input (pop 0) has no state
-    cat = (lambda xs, cols: np.concatenate(xs) if xs else np.zeros((0, cols)))
-    par = cat(pars, nm.NPAR)
-    cpar = cat(cpars, NCPAR)
-    # uniform populations share one parameter row (appended after the per-neuron rows)
-    n_total = par.shape[0]
-    pop_prow = np.full(npop, -1, np.int64)
-    extra_p, extra_c = [], []
-    for k in range(1, npop):
-        g0, g1 = pop_off[k], pop_off[k + 1]
-        if g1 > g0 and np.all(par[g0:g1] == par[g0]) and np.all(cpar[g0:g1] == cpar[g0]):
-            pop_prow[k] = n_total + len(extra_p)
-            extra_p.append(par[g0])
-            extra_c.append(cpar[g0])
-    if extra_p:
-        par = np.vstack([par, np.array(extra_p)])
-        cpar = np.vstack([cpar, np.array(extra_c)])
+    par = np.concatenate(par_rows) if par_rows else np.zeros((0, nb.N_EVENT_PARAMS))
+    cpar = np.concatenate(cpar_rows) if cpar_rows else np.zeros((0, nb.N_CLOCKED_COEFS), np.float32)
     init = {s: (np.concatenate(v) if v else np.zeros(0)) for s, v in init.items()}
     op_ip = np.array(op_rows, np.int64).reshape(-1, fo.NIP) if op_rows else np.zeros((0, fo.NIP), np.int64)
 
     def flat(xs, dtype):
         return np.concatenate(xs).astype(dtype) if xs else np.zeros(1, dtype)
 
-    return Program(
-        mode=mode, dt=dt, pop_names=pops, pop_shapes=[tuple(shapes[n]) for n in pops],
-        pop_model=pop_model, pop_off=pop_off, pop_n=pop_n, pop_can_cross=can_cross,
-        pop_record=pop_record, pop_prow=pop_prow, pop_push_bound=push_bound, par=np.ascontiguousarray(par),
-        cpar=np.ascontiguousarray(cpar), init=init, pp_ptr=pp_ptr, pp_list=pp_list,
-        proj_src=proj_src, proj_dst=proj_dst, proj_delay=proj_delay,
+    arrays = Arrays(
+        pop_model=pop_model, pop_off=pop_off, pop_n=pop_n, pop_row=pop_row, pop_rmode=pop_rmode,
+        pop_rdiv=np.maximum(pop_rdiv, 1), pop_memo=pop_memo, pop_drift=pop_drift, pop_cross=pop_cross,
+        pop_record=pop_record, pp_ptr=pp_ptr, pp_list=pp_list,
+        proj_dst=np.array([pid[p[1]] for p in projections], np.int64),
+        proj_delay=np.array([p[3] for p in projections], np.int64),
         proj_op0=np.array(proj_op0, np.int64), proj_op1=np.array(proj_op1, np.int64),
-        op_ip=op_ip, W=flat(b.W, np.float64), iaux=flat(b.iaux, np.int64), D=flat(b.D, np.int64),
-        buf_size=int(buf_size), max_push=int(max(max_push, push_bound.max()) + 1),
-        proj_desc=[" -> ".join(p[4]) for p in projections])
+        proj_path=np.array(proj_path, np.int64), op_ip=op_ip, W=flat(b.W, np.float64),
+        iaux=flat(b.iaux, np.int64), D=flat(b.D, np.int64), par=np.ascontiguousarray(par),
+        cpar=np.ascontiguousarray(cpar))
+    prog = Program(mode=mode, dt=dt, arrays=arrays, pop_names=pops, pop_shapes=[tuple(shapes[n]) for n in pops],
+                   init=init, buf_size=int(buf_size), max_push=int(max(max_push, push_bound.max()) + 1),
+                   n_memo=n_memo, proj_desc=[" -> ".join(p[4]) for p in projections])
+    return prog

@@ -1,110 +1,114 @@
 """A binary min-heap in preallocated numba arrays: the event engine's time-ordered queue.
 
-An entry is (time, seq, a, b, c, w): ``time`` (int64: picoseconds in exact mode, steps in clocked mode)
-orders the heap and ``seq`` (insertion counter) breaks ties first-in-first-out, so the engine is
-deterministic. ``a, b, c`` are three int64 payload words and ``w`` a float64 payload (see
-``_event_run`` for what they mean). The arrays never grow inside a kernel: callers check
-``heap_free`` before a push and return a "need more" status; ``grow`` doubles them in Python.
+``Queue(t, meta, w, size)``: an entry is ``t[k]`` (int64: picoseconds in exact mode, steps in clocked
+mode), ``meta[k] = (seq, a, b, c)`` and ``w[k]`` (float64 payload); ``seq`` (an insertion counter) breaks
+ties first-in-first-out, so the engine is deterministic. ``a, b, c`` are three int64 payload words (see
+the run kernels for what they mean). ``size`` (int64[2]) holds the entry count and the next sequence
+number. The arrays never grow inside a kernel: callers check ``free`` before pushing and return a
+"need more" status; ``grow`` doubles them in Python.
 """
 from __future__ import annotations
 
-import numba
+from collections import namedtuple
+
 import numpy as np
 
+from .._jit import inline
+
 EMPTY = np.iinfo(np.int64).max
+SEQ, A, B, C = 0, 1, 2, 3          # columns of meta
+COUNT, NEXT_SEQ = 0, 1             # slots of size
 
-# hs (int64 heap state): [0] = size, [1] = next sequence number
+Queue = namedtuple("Queue", "t meta w size")
 
 
-def new_heap(capacity: int):
+def new_queue(capacity: int) -> Queue:
     capacity = max(int(capacity), 16)
-    return (np.empty(capacity, np.int64), np.empty((capacity, 4), np.int64),
-            np.empty(capacity, np.float64), np.zeros(2, np.int64))
+    return Queue(np.empty(capacity, np.int64), np.empty((capacity, 4), np.int64), np.empty(capacity, np.float64),
+                 np.zeros(2, np.int64))
 
 
-def grow(ht, hi, hw, hs):
+def grow(q: Queue) -> Queue:
     """Double the capacity, keeping the entries (Python side, outside every kernel loop)."""
-    n = int(hs[0])
-    cap = 2 * ht.shape[0]
-    ht2, hi2, hw2, _ = new_heap(cap)
-    ht2[:n] = ht[:n]
-    hi2[:n] = hi[:n]
-    hw2[:n] = hw[:n]
-    return ht2, hi2, hw2, hs
+    n = int(q.size[COUNT])
+    g = new_queue(2 * q.t.shape[0])
+    g.t[:n] = q.t[:n]
+    g.meta[:n] = q.meta[:n]
+    g.w[:n] = q.w[:n]
+    g.size[:] = q.size
+    return g
 
 
-@numba.njit(cache=True, inline="always")
-def _less(ht, hi, i, j):
-    return ht[i] < ht[j] or (ht[i] == ht[j] and hi[i, 0] < hi[j, 0])
+@inline
+def free(q):
+    return q.t.shape[0] - q.size[COUNT]
 
 
-@numba.njit(cache=True, inline="always")
-def _swap(ht, hi, hw, i, j):
-    t = ht[i]
-    ht[i] = ht[j]
-    ht[j] = t
-    w = hw[i]
-    hw[i] = hw[j]
-    hw[j] = w
+@inline
+def top_time(q):
+    """Time of the earliest entry, ``EMPTY`` (int64 max) when empty."""
+    return q.t[0] if q.size[COUNT] > 0 else EMPTY
+
+
+@inline
+def _less(q, i, j):
+    return q.t[i] < q.t[j] or (q.t[i] == q.t[j] and q.meta[i, SEQ] < q.meta[j, SEQ])
+
+
+@inline
+def _swap(q, i, j):
+    t = q.t[i]
+    q.t[i] = q.t[j]
+    q.t[j] = t
+    w = q.w[i]
+    q.w[i] = q.w[j]
+    q.w[j] = w
     for k in range(4):
-        x = hi[i, k]
-        hi[i, k] = hi[j, k]
-        hi[j, k] = x
+        x = q.meta[i, k]
+        q.meta[i, k] = q.meta[j, k]
+        q.meta[j, k] = x
 
 
-@numba.njit(cache=True)
-def heap_free(ht, hs):
-    return ht.shape[0] - hs[0]
-
-
-@numba.njit(cache=True, inline="always")
-def heap_push(ht, hi, hw, hs, t, a, b, c, w):
+@inline
+def push(q, t, a, b, c, w):
     """Push one entry; returns False (and pushes nothing) when the heap is full."""
-    n = hs[0]
-    if n >= ht.shape[0]:
+    n = q.size[COUNT]
+    if n >= q.t.shape[0]:
         return False
-    ht[n] = t
-    hi[n, 0] = hs[1]
-    hi[n, 1] = a
-    hi[n, 2] = b
-    hi[n, 3] = c
-    hw[n] = w
-    hs[1] += 1
-    hs[0] = n + 1
+    q.t[n] = t
+    q.meta[n, SEQ] = q.size[NEXT_SEQ]
+    q.meta[n, A] = a
+    q.meta[n, B] = b
+    q.meta[n, C] = c
+    q.w[n] = w
+    q.size[NEXT_SEQ] += 1
+    q.size[COUNT] = n + 1
     i = n
     while i > 0:
         parent = (i - 1) >> 1
-        if _less(ht, hi, i, parent):
-            _swap(ht, hi, hw, i, parent)
+        if _less(q, i, parent):
+            _swap(q, i, parent)
             i = parent
         else:
             break
     return True
 
 
-@numba.njit(cache=True)
-def heap_top_time(ht, hs):
-    """Time of the earliest entry, ``EMPTY`` (int64 max) when empty."""
-    if hs[0] == 0:
-        return EMPTY
-    return ht[0]
-
-
-@numba.njit(cache=True, inline="always")
-def heap_pop(ht, hi, hw, hs):
+@inline
+def pop(q):
     """Remove the earliest entry; returns (t, a, b, c, w). Caller checks the heap is not empty."""
-    t = ht[0]
-    a = hi[0, 1]
-    b = hi[0, 2]
-    c = hi[0, 3]
-    w = hw[0]
-    n = hs[0] - 1
-    hs[0] = n
+    t = q.t[0]
+    a = q.meta[0, A]
+    b = q.meta[0, B]
+    c = q.meta[0, C]
+    w = q.w[0]
+    n = q.size[COUNT] - 1
+    q.size[COUNT] = n
     if n > 0:
-        ht[0] = ht[n]
-        hw[0] = hw[n]
+        q.t[0] = q.t[n]
+        q.w[0] = q.w[n]
         for k in range(4):
-            hi[0, k] = hi[n, k]
+            q.meta[0, k] = q.meta[n, k]
         i = 0
         while True:
             left = 2 * i + 1
@@ -112,10 +116,10 @@ def heap_pop(ht, hi, hw, hs):
                 break
             m = left
             right = left + 1
-            if right < n and _less(ht, hi, right, left):
+            if right < n and _less(q, right, left):
                 m = right
-            if _less(ht, hi, m, i):
-                _swap(ht, hi, hw, i, m)
+            if _less(q, m, i):
+                _swap(q, i, m)
                 i = m
             else:
                 break

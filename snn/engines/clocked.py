@@ -2,8 +2,12 @@
 differentiable (BPTT with surrogate gradients), on CPU or CUDA.
 
 ``ClockedEngine(net, dt, device="cpu", method="exact"|"euler")`` is a ``torch.nn.Module`` whose
-parameters are the weights and biases of the network's Linear/Conv2d layers (copied from their numpy
-arrays; ``write_back()`` copies them back). ``run(x)`` takes ``x`` shaped ``[T, B, *input_shape]``
+parameters are the weights and biases of the network's Linear/Conv2d layers. There is one copy of them:
+on the CPU each Parameter is a view of the layer's numpy array, so training changes the network itself;
+on another device the layer reads the Parameter back whenever its array is read (``layers.base.
+TrainableArray``). Saving, exporting or building an ``EventEngine`` after training sees the trained
+values, with no ``write_back()`` (kept as a no-op that returns the network). The engine works on
+``net.resolved()`` and does not change the network's graph. ``run(x)`` takes ``x`` shaped ``[T, B, *input_shape]``
 (per step: the total spike weight arriving at each input, e.g. event counts of the bin) and returns the
 Output node's signal ``[T, B, ...]`` (a dict when the network has several outputs);
 ``run(x, record=[names])`` also returns ``{name: {"output": ..., "v": ...}}``.
@@ -45,6 +49,7 @@ class ClockedEngine(torch.nn.Module):
             raise ValueError("ClockedEngine needs a time step dt > 0 (argument or net.dt)")
         self.net, self.dt, self.method, self.keep_state = net, dt, method, keep_state
         self.device = torch.device(device)
+        self.graph = net = net.resolved()  # a copy with every shape set (the same layer objects)
         self.shapes = net.validate()
         self._in_shapes = {name: net._input_shape_of(name, self.shapes) for name in net.nodes}
         self.order = net.order()
@@ -59,9 +64,9 @@ class ClockedEngine(torch.nn.Module):
             node = net.nodes[name]
             key = self._keys[name] = _key(i, name)
             if isinstance(node, (Linear, Conv2d)):
-                self.weights[key] = torch.nn.Parameter(torch.as_tensor(node.weight.copy(), device=self.device))
+                self.weights[key] = self._shared(node, "weight")
                 if node.bias is not None:
-                    self.biases[key] = torch.nn.Parameter(torch.as_tensor(node.bias.copy(), device=self.device))
+                    self.biases[key] = self._shared(node, "bias")
             if isinstance(node, Linear) and node.delay is not None:
                 steps = node.delay_steps(dt)
                 values = np.unique(steps)
@@ -77,6 +82,16 @@ class ClockedEngine(torch.nn.Module):
                 self._pops[name] = Population(node, dt, method, self.device, impl, smooth_spikes)
         self._state = None
 
+    def _shared(self, layer, name):
+        """A Parameter that is the layer's array (CPU) or a copy the layer reads back (other devices)."""
+        arr = getattr(layer, name)
+        if self.device.type == "cpu":
+            param = torch.nn.Parameter(torch.from_numpy(arr))
+        else:
+            param = torch.nn.Parameter(torch.as_tensor(arr, device=self.device))
+        layer.bind(name, param)
+        return param
+
     # --- state -----------------------------------------------------------------------------------
     def reset(self):
         """Forget all state (membranes, delay lines, recurrent signals)."""
@@ -88,7 +103,7 @@ class ClockedEngine(torch.nn.Module):
         for name, h in self._hist_len.items():
             shape = self._in_shapes[name]
             st["hist"][name] = torch.zeros((h, batch, *shape), device=self.device)
-        for e in self.net.recurrent_edges:
+        for e in self.graph.recurrent_edges:
             st["prev"][e.src] = torch.zeros((1, batch, *self.shapes[e.src]), device=self.device)
         return st
 
@@ -104,12 +119,12 @@ class ClockedEngine(torch.nn.Module):
     def run(self, x, record=()):
         """Run ``x`` ``[T, B, *input_shape]``; see the module docstring for what is returned."""
         x = torch.as_tensor(x, dtype=torch.float32, device=self.device)
-        if tuple(x.shape[2:]) != self.net.input_shape or x.dim() < 3:
-            raise ValueError(f"input must be [T, B, *{self.net.input_shape}], got {tuple(x.shape)}")
+        if tuple(x.shape[2:]) != self.graph.input_shape or x.dim() < 3:
+            raise ValueError(f"input must be [T, B, *{self.graph.input_shape}], got {tuple(x.shape)}")
         T, B = x.shape[:2]
         record = [record] if isinstance(record, str) else list(record)
         for name in record:
-            if name not in self.net.nodes:
+            if name not in self.graph.nodes:
                 raise KeyError(f"cannot record unknown node {name!r}")
         state = self._state if (self.keep_state and self._state is not None and self._state["batch"] == B) \
             else self._fresh_state(B)
@@ -119,19 +134,19 @@ class ClockedEngine(torch.nn.Module):
         else:
             signals, rec, state = self._run_block(x, consts, state, record)
         self._state = self._detached(state) if self.keep_state else None
-        outs = {n: signals[n] for n in self.net.outputs}
-        out = outs[self.net.outputs[0]] if len(outs) == 1 else outs
+        outs = {n: signals[n] for n in self.graph.outputs}
+        out = outs[self.graph.outputs[0]] if len(outs) == 1 else outs
         return (out, rec) if record else out
 
     def _constants(self) -> dict:
         """Per node, the constant (bias-current) part of its output, shape ``[1, 1, *shape]`` or None."""
         consts: dict = {}
         for name in self.order:
-            node = self.net.nodes[name]
+            node = self.graph.nodes[name]
             if isinstance(node, (Input, Neuron)):
                 consts[name] = None
                 continue
-            parts = [consts[e.src] for e in self.net.in_edges(name) if consts.get(e.src) is not None]
+            parts = [consts[e.src] for e in self.graph.in_edges(name) if consts.get(e.src) is not None]
             cin = sum(parts) if parts else None
             has_bias = isinstance(node, (Linear, Conv2d)) and node.bias is not None
             if cin is None and not has_bias:
@@ -145,7 +160,7 @@ class ClockedEngine(torch.nn.Module):
         return consts
 
     def _neuron_current(self, name, consts):
-        parts = [consts[e.src] for e in self.net.in_edges(name) if consts.get(e.src) is not None]
+        parts = [consts[e.src] for e in self.graph.in_edges(name) if consts.get(e.src) is not None]
         pop = self._pops[name]
         if not parts:
             return torch.zeros(pop.n, device=self.device)
@@ -194,7 +209,7 @@ class ClockedEngine(torch.nn.Module):
         raise TypeError(f"no clocked rule for {type(node).__name__}")
 
     def _node(self, name, x, consts, state, rec, record):
-        node = self.net.nodes[name]
+        node = self.graph.nodes[name]
         if isinstance(node, Neuron):
             T, B = x.shape[:2]
             pop = self._pops[name]
@@ -217,7 +232,7 @@ class ClockedEngine(torch.nn.Module):
 
     def _gather_input(self, name, signals, prev):
         parts = []
-        for e in self.net.in_edges(name):
+        for e in self.graph.in_edges(name):
             parts.append(prev[e.src] if e.recurrent else signals[e.src])
         return parts[0] if len(parts) == 1 else sum(parts)
 
@@ -232,7 +247,7 @@ class ClockedEngine(torch.nn.Module):
         return signals, _cat(rec), state
 
     def _run_stepwise(self, x, consts, state, record):
-        steps = {n: [] for n in self.net.outputs}
+        steps = {n: [] for n in self.graph.outputs}
         rec: dict = {}
         prev = state["prev"]
         for k in range(x.shape[0]):
@@ -241,7 +256,7 @@ class ClockedEngine(torch.nn.Module):
                 if name != "input":
                     signals[name] = self._node(name, self._gather_input(name, signals, prev), consts, state,
                                                rec, record)
-            prev = {e.src: signals[e.src] for e in self.net.recurrent_edges}
+            prev = {e.src: signals[e.src] for e in self.graph.recurrent_edges}
             for n in steps:
                 steps[n].append(signals[n])
             if "input" in record:
@@ -249,15 +264,10 @@ class ClockedEngine(torch.nn.Module):
         state["prev"] = prev
         return {n: torch.cat(v, 0) for n, v in steps.items()}, _cat(rec), state
 
-    # --- parameters back to the network ----------------------------------------------------------
+    # --- parameters and the network --------------------------------------------------------------
     def write_back(self):
-        """Copy the (trained) torch weights and biases into the network's numpy arrays."""
-        for name, key in self._keys.items():
-            node = self.net.nodes[name]
-            if key in self.weights:
-                node.weight = self.weights[key].detach().cpu().numpy().astype(np.float32).copy()
-            if key in self.biases:
-                node.bias = self.biases[key].detach().cpu().numpy().astype(np.float32).copy()
+        """The network (kept for older code): its layers already hold the trained values (see the module
+        docstring)."""
         return self.net
 
 

@@ -1,6 +1,10 @@
 """numba kernels of the clocked engine's neuron recursion (CPU): one fused pass over all time steps,
 forward and backward. The step rules are those of ``snn.neurons`` (see each model's docstring).
 
+The step itself is the model's own rule (``lif_step``, ``alif_step``, ``cubalif_step`` from
+``snn/neurons``), the one the event engine's clocked mode calls too; only the smooth-spike relaxation
+(``smooth=True``) is written here, as it is not a neuron model but a training device.
+
 Layout: signals are float32 ``[T, B*N]`` (C order), per-neuron coefficients float32 ``[N]``, state
 ``[B*N]``. Work is split over ``(batch, block of neurons)`` with ``prange``; the innermost loop runs over
 contiguous neurons so it vectorises. Reset is detached from the graph (standard practice: no gradient
@@ -20,6 +24,11 @@ import types
 
 import numpy as np
 from numba import njit, prange
+
+from ..neurons.alif import alif_step
+from ..neurons.base import refractory_after, refractory_tick
+from ..neurons.cubalif import cubalif_step
+from ..neurons.lif import lif_step
 
 BLOCK = 256
 PARALLEL_MIN = 1 << 18  # below this many neuron-steps a thread launch costs more than it saves
@@ -73,18 +82,13 @@ def lif_forward(q, c, v0, a0, ref0, a, b0, kc, g, th, vr, rho, beta,
         aa, gg, tt, rr = a[n0:n1], g[n0:n1], th[n0:n1], vr[n0:n1]
         cst = b0[n0:n1] + kc[n0:n1] * c[n0:n1]
         dd = tt - rr
-        if plain:  # the common case, kept branch-light so that it vectorises
+        if plain:  # the common case, kept branch-free (``lif_step``) so that it vectorises
             for k in range(T):
                 qk, zk, uk_ = q[k, j0:j0 + m], z[k, j0:j0 + m], u[k, j0:j0 + m]
                 for i in range(m):
-                    uk = aa[i] * vv[i] + cst[i] + gg[i] * qk[i]
+                    uk, s, vv[i] = lif_step(vv[i], qk[i], False, aa[i], cst[i], gg[i], tt[i], rr[i], reset_code)
                     uk_[i] = uk
-                    s = uk > tt[i]
                     zk[i] = one if s else zero
-                    if reset_code == 0:
-                        vv[i] = uk - dd[i] if s else uk
-                    else:
-                        vv[i] = rr[i] if s else uk
             v[j0:j0 + m] = vv
             ref[j0:j0 + m] = ref0[j0:j0 + m]
             continue
@@ -94,42 +98,35 @@ def lif_forward(q, c, v0, a0, ref0, a, b0, kc, g, th, vr, rho, beta,
             for i in range(m):
                 n = n0 + i
                 j = j0 + i
-                masked = False
+                masked, rf[i] = refractory_tick(rf[i], n_ref)
                 if n_ref > 0:
-                    masked = rf[i] > 0
-                    if masked:
-                        rf[i] -= 1
                     mask[k, j] = 1 if masked else 0
-                drive = zero if masked else q[k, j] * gg[i]
-                uk = aa[i] * vv[i] + cst[i] + drive
-                u[k, j] = uk
-                if not spiking:
-                    z[k, j] = uk
-                    vv[i] = uk
-                    continue
-                theta = tt[i]
-                if adaptive:
-                    adk = rho[n] * adp[i]
-                    am[k, j] = adk
-                    theta += beta[n] * adk
-                if smooth:
+                if smooth:  # the smooth relaxation (training only): the spike is the surrogate's primitive
+                    uk = aa[i] * vv[i] + cst[i] + q[k, j] * gg[i]
+                    u[k, j] = uk
+                    theta = tt[i]
+                    if adaptive:
+                        adk = rho[n] * adp[i]
+                        am[k, j] = adk
+                        theta += beta[n] * adk
                     zf = surrogate_primitive(uk - theta, sg_code, sg_param)
                     z[k, j] = zf
                     vv[i] = uk - zf * dd[i] if reset_code == 0 else uk * (one - zf) + zf * rr[i]
                     if adaptive:
                         adp[i] = adk + zf
                     continue
-                s = (uk > theta) and not masked
-                if s:
-                    z[k, j] = one
-                    vv[i] = uk - dd[i] if reset_code == 0 else rr[i]
-                    if n_ref > 0:
-                        rf[i] = n_ref
-                else:
-                    z[k, j] = zero
-                    vv[i] = uk
                 if adaptive:
-                    adp[i] = adk + (one if s else zero)
+                    uk, adk, s, vv[i], adp[i] = alif_step(vv[i], adp[i], q[k, j], masked, aa[i], cst[i], gg[i],
+                                                           tt[i], rr[i], rho[n], beta[n], reset_code)
+                    am[k, j] = adk
+                else:
+                    uk, s, vv[i] = lif_step(vv[i], q[k, j], masked, aa[i], cst[i], gg[i], tt[i], rr[i], reset_code)
+                u[k, j] = uk
+                if not spiking:
+                    z[k, j] = uk
+                    continue
+                z[k, j] = one if s else zero
+                rf[i] = refractory_after(rf[i], s, n_ref)
         v[j0:j0 + m] = vv
         ref[j0:j0 + m] = rf
         if adaptive:
@@ -227,27 +224,14 @@ def cuba_forward(q, c, i0, v0, ref0, a_s, kc_i, a_m, kk, b0, kc_v, g, th, vr,
         for k in range(T):
             for n in range(n0, n1):
                 j = base + n
-                masked = False
+                masked, ref[j] = refractory_tick(ref[j], n_ref)
                 if n_ref > 0:
-                    masked = ref[j] > 0
-                    if masked:
-                        ref[j] -= 1
                     mask[k, j] = masked
-                ik = cur[j]
-                uk = a_m[n] * v[j] + kk[n] * ik + b0[n] + kc_v[n] * c[n]
-                inew = a_s[n] * ik + kc_i[n] * c[n]
-                if not masked:
-                    inew += g[n] * q[k, j]
-                cur[j] = inew
+                uk, s, cur[j], v[j] = cubalif_step(cur[j], v[j], q[k, j], masked, a_s[n], kc_i[n], a_m[n], kk[n],
+                                                   b0[n], kc_v[n], g[n], c[n], th[n], vr[n], reset_code)
                 u[k, j] = uk
-                if uk > th[n] and not masked:
-                    z[k, j] = 1.0
-                    v[j] = uk - (th[n] - vr[n]) if reset_code == 0 else vr[n]
-                    if n_ref > 0:
-                        ref[j] = n_ref
-                else:
-                    z[k, j] = 0.0
-                    v[j] = uk
+                z[k, j] = 1.0 if s else 0.0
+                ref[j] = refractory_after(ref[j], s, n_ref)
 
 
 def cuba_backward(gz, giT, gvT, u, mask, a_s, kc_i, a_m, kk, kc_v, g, th,

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .base import Layer, as_float32, pair
+from .base import Layer, TrainableArray, as_float32, init_uniform, pair
 
 
 class Conv2d(Layer):
@@ -12,9 +12,12 @@ class Conv2d(Layer):
 
     ``weight``: float32 ``[out, in/groups, kh, kw]`` (cross-correlation, as torch and NIR);
     ``bias``: float32 ``[out]`` or ``None``; ``stride``, ``padding`` (zeros), ``dilation``: int pairs.
+    Initialisation as ``torch.nn.Conv2d`` (see ``Linear``; ``seed`` as there).
     """
 
     kind = "conv2d"
+    weight = TrainableArray()
+    bias = TrainableArray()
 
     def __init__(self, in_channels=None, out_channels=None, kernel_size=None, stride=1, padding=0,
                  dilation=1, groups=1, bias=True, *, weight=None, seed=None):
@@ -25,11 +28,10 @@ class Conv2d(Layer):
             if in_channels % self.groups or out_channels % self.groups:
                 raise ValueError("in_channels and out_channels must be divisible by groups")
             kh, kw = pair(kernel_size, "kernel_size")
-            rng = np.random.default_rng(seed)
-            k = 1.0 / np.sqrt(in_channels // self.groups * kh * kw)
-            weight = rng.uniform(-k, k, size=(out_channels, in_channels // self.groups, kh, kw))
+            weight, drawn = init_uniform((out_channels, in_channels // self.groups, kh, kw),
+                                         in_channels // self.groups * kh * kw, seed, bias is True)
             if bias is True:
-                bias = rng.uniform(-k, k, size=out_channels)
+                bias = drawn
         self.weight = as_float32(weight, "Conv2d weight", 4)
         if self.weight.shape[0] % self.groups:
             raise ValueError("out_channels must be divisible by groups")

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .base import Layer, as_float32
+from .base import Layer, TrainableArray, as_float32, init_uniform
 
 
 class Linear(Layer):
@@ -13,21 +13,23 @@ class Linear(Layer):
     the next neuron population). ``delay``: optional per-connection axonal/synaptic delays in seconds,
     float64 ``[out, in]`` (``None`` = no delay); the clocked engine needs them to be whole multiples of
     its ``dt`` (``delay_steps(dt)``), the event engine uses them as they are. Initialisation matches
-    ``torch.nn.Linear``: uniform in +-1/sqrt(in).
+    ``torch.nn.Linear`` (``layers.base.init_uniform``): ``seed`` an int or a numpy ``Generator`` draws
+    from numpy, the same values anywhere; ``seed=None`` draws from torch's global generator, so
+    ``torch.manual_seed`` makes it reproducible.
     """
 
     kind = "linear"
+    weight = TrainableArray()
+    bias = TrainableArray()
 
     def __init__(self, in_features: int | None = None, out_features: int | None = None, bias=True, *,
                  weight=None, delay=None, seed=None):
         if weight is None:
             if in_features is None or out_features is None:
                 raise ValueError("Linear needs in_features and out_features, or weight=")
-            rng = np.random.default_rng(seed)
-            k = 1.0 / np.sqrt(in_features)
-            weight = rng.uniform(-k, k, size=(out_features, in_features))
+            weight, drawn = init_uniform((out_features, in_features), in_features, seed, bias is True)
             if bias is True:
-                bias = rng.uniform(-k, k, size=out_features)
+                bias = drawn
         self.weight = as_float32(weight, "Linear weight", 2)
         if bias is True:
             bias = np.zeros(self.weight.shape[0], np.float32)

@@ -17,14 +17,15 @@ Clocked step (state ``(I, v)`` at the previous step; coefficients from ``clocked
     I  = I- + g*q        (g = w_in/tau_syn)
     z  = u > threshold ; v = reset(u) where z
 
+``cubalif_step`` is this step on float32 operands (the clocked engines' one rule).
+
 Event-driven rules (numba, float64 scalars):
 
 - ``cubalif_advance(i, v, elapsed, tau_syn, tau_mem, r, v_leak, i_inf)`` -> ``(i, v)``, the
   two-exponential closed form (``tau_syn == tau_mem`` uses the limit ``t/tau e^{-t/tau}``);
-- ``cubalif_receive(i, w, w_in, tau_syn)`` -> ``i + w_in*w/tau_syn``;
-- ``cubalif_first_crossing_step(i, v, n_steps, dt, tau_syn, tau_mem, r, v_leak, i_inf, threshold)``:
-  first grid step ``k`` in ``1..n_steps`` at which the free trajectory has ``v > threshold``, else -1
-  (O(log n_steps): v - threshold has at most one extremum);
+- ``cubalif_receive(i, w, gain)`` -> ``i + gain*w`` with ``gain = w_in/tau_syn``;
+- ``cubalif_margin(i, v, tau_syn, tau_mem, r, i_inf, v_inf, threshold)``: the free trajectory's distance
+  to threshold as a ``base.first_positive`` margin (it has at most one extremum);
 - ``cubalif_i_inf(w_in, c)`` = ``w_in*c``; then ``base.apply_reset`` on ``v``.
 """
 from __future__ import annotations
@@ -34,9 +35,11 @@ from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
-from numba import njit
 
-from .base import Neuron, first_step_above
+from .._jit import inline
+from .base import CUBALIF as CUBALIF_CODE
+from .base import (MARGIN_EQUAL_TAU, MARGIN_TWO_EXP, P_GAIN, P_IINF, P_R, P_TAU, P_TAU_SYN, P_VINF, P_VLEAK,
+                   RESET_SUBTRACT, Neuron)
 
 _DEGENERATE = 1e-9  # relative |tau_syn - tau_mem| below which the equal-tau limit is used
 
@@ -48,6 +51,7 @@ class CubaLIF(Neuron):
     spike is emitted while refractory); ``reset`` ``"value"`` | ``"subtract"``."""
 
     kind: ClassVar[str] = "cubalif"
+    code: ClassVar[int] = CUBALIF_CODE
     DEFAULT_R_FROM: ClassVar[str | None] = "tau_mem"
     PARAMS: ClassVar[tuple[str, ...]] = ("tau_syn", "tau_mem", "threshold", "v_reset", "v_leak", "r", "w_in")
     state_names: ClassVar[tuple[str, ...]] = ("i", "v")
@@ -82,13 +86,19 @@ class CubaLIF(Neuron):
         coef.update(g=w_in / ts, threshold=self.param("threshold"), v_reset=self.param("v_reset"))
         return coef
 
+    def event_parameters(self, c):
+        r, w_in, vl = self.param("r"), self.param("w_in"), self.param("v_leak")
+        return {P_TAU: self.param("tau_mem"), P_TAU_SYN: self.param("tau_syn"), P_VLEAK: vl, P_R: r,
+                P_GAIN: w_in / self.param("tau_syn"), P_IINF: w_in * c, P_VINF: vl + r * w_in * c,
+                **self._spiking_parameters(c)}
 
-@njit(cache=True)
+
+@inline
 def cubalif_i_inf(w_in, c):
     return w_in * c
 
 
-@njit(cache=True)
+@inline
 def _kernel(t, tau_syn, tau_mem):
     # response of v (per unit r*I0) to a decaying current: tau_s/(tau_s - tau_m) (e^{-t/tau_s} - e^{-t/tau_m})
     if abs(tau_syn - tau_mem) < _DEGENERATE * tau_mem:
@@ -96,7 +106,7 @@ def _kernel(t, tau_syn, tau_mem):
     return tau_syn / (tau_syn - tau_mem) * (math.exp(-t / tau_syn) - math.exp(-t / tau_mem))
 
 
-@njit(cache=True)
+@inline
 def cubalif_advance(i, v, elapsed, tau_syn, tau_mem, r, v_leak, i_inf):
     v_inf = v_leak + r * i_inf
     di = i - i_inf
@@ -104,16 +114,29 @@ def cubalif_advance(i, v, elapsed, tau_syn, tau_mem, r, v_leak, i_inf):
     return i_inf + di * math.exp(-elapsed / tau_syn), v_new
 
 
-@njit(cache=True)
-def cubalif_receive(i, w, w_in, tau_syn):
-    return i + w_in * w / tau_syn
+@inline
+def cubalif_receive(i, w, gain):
+    return i + gain * w
 
 
-@njit(cache=True)
-def cubalif_first_crossing_step(i, v, n_steps, dt, tau_syn, tau_mem, r, v_leak, i_inf, threshold):
-    ts = tau_syn
-    if abs(ts - tau_mem) < 1e-6 * tau_mem:  # two-exponential form needs distinct taus
-        ts = tau_mem * (1.0 + 1e-6)
-    v_inf = v_leak + r * i_inf
-    b = r * (i - i_inf) * ts / (ts - tau_mem)
-    return first_step_above(v_inf - threshold, v - v_inf - b, tau_mem, b, ts, n_steps, dt)
+@inline
+def cubalif_margin(i, v, tau_syn, tau_mem, r, i_inf, v_inf, threshold):
+    """``v(s) - threshold`` of the free trajectory from ``(i, v)``: two exponentials, or ``(A + B s)
+    e^{-s/tau}`` when the time constants coincide."""
+    c = v_inf - threshold
+    di = i - i_inf
+    if abs(tau_syn - tau_mem) < _DEGENERATE * tau_mem:
+        return MARGIN_EQUAL_TAU, v - v_inf, r * di / tau_mem, c, tau_mem, tau_mem
+    b = r * di * tau_syn / (tau_syn - tau_mem)
+    return MARGIN_TWO_EXP, v - v_inf - b, b, c, tau_mem, tau_syn
+
+
+@inline
+def cubalif_step(i, v, q, masked, a_s, kc_i, a_m, k, b0, kc_v, g, c, threshold, v_reset, reset_code):
+    """One clocked step (float32): returns ``(u, spiked, i_after, v_after)``."""
+    u = a_m * v + k * i + b0 + kc_v * c
+    i_new = a_s * i + kc_i * c
+    i_new = i_new if masked else i_new + g * q
+    s = (u > threshold) & (not masked)
+    after = u - (threshold - v_reset) if reset_code == RESET_SUBTRACT else v_reset
+    return u, s, i_new, after if s else u

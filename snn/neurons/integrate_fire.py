@@ -1,23 +1,22 @@
 """Integrate-and-fire neuron (NIR ``IF``): ``dv/dt = r*I``, spike when ``v > threshold``, then reset.
 
-Clocked step (exact for both methods): ``u = v + kc*c + g*q`` with ``kc = r*dt`` and ``g = r``
-(a delta of weight ``w`` jumps ``v`` by ``r*w``); ``z = u > threshold``; reset. Rest state ``v = 0``.
+Clocked step: ``lif.lif_step`` with ``a = 1``, ``b0 = 0``, ``kc = r*dt`` and ``g = r`` (exact for both
+methods; a delta of weight ``w`` jumps ``v`` by ``r*w``); rest state ``v = 0``.
 
 Event-driven rules (numba): ``if_advance(v, elapsed, r, c)`` -> ``v + r*c*elapsed``;
-``if_receive(v, w, r)`` -> ``v + r*w``; ``if_first_crossing_step(v, n_steps, dt, r, c, threshold)``
-(first grid step in ``1..n_steps`` with ``v + r*c*k*dt > threshold``, else -1); then
-``base.apply_reset``.
+``if_receive(v, w, r)`` -> ``v + r*w`` (``lif_receive`` with ``gain = r``); ``if_margin(v, r, c,
+threshold)`` (a crossing needs a positive bias current: linear margin); then ``base.apply_reset``.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
-from numba import njit
 
-from .base import Neuron
+from .._jit import inline
+from .base import IF as IF_CODE
+from .base import MARGIN_LINEAR, MARGIN_NONE, P_GAIN, P_R, Neuron
 
 
 @dataclass(kw_only=True, eq=False)
@@ -26,6 +25,7 @@ class IF(Neuron):
     (s); ``reset`` ``"value"`` | ``"subtract"``."""
 
     kind: ClassVar[str] = "if"
+    code: ClassVar[int] = IF_CODE
     DEFAULT_R_FROM: ClassVar[str | None] = None
     PARAMS: ClassVar[tuple[str, ...]] = ("threshold", "v_reset", "r")
 
@@ -45,29 +45,25 @@ class IF(Neuron):
         return {"a": np.ones(n), "b0": np.zeros(n), "kc": r * dt, "g": r.copy(),
                 "threshold": self.param("threshold"), "v_reset": self.param("v_reset")}
 
+    def event_parameters(self, c):
+        r = self.param("r")
+        return {P_R: r, P_GAIN: r.copy(), **self._spiking_parameters(c)}
 
-@njit(cache=True)
+
+@inline
 def if_advance(v, elapsed, r, c):
     return v + r * c * elapsed
 
 
-@njit(cache=True)
+@inline
 def if_receive(v, w, r):
     return v + r * w
 
 
-@njit(cache=True)
-def if_first_crossing_step(v, n_steps, dt, r, c, threshold):
-    if n_steps < 1:
-        return -1
-    slope = r * c * dt
-    if v + slope > threshold:
-        return 1
-    if slope <= 0.0:
-        return -1
-    k = int(math.floor((threshold - v) / slope)) + 1  # smallest k with v + k*slope > threshold
-    while k > 1 and v + (k - 1) * slope > threshold:  # guard against rounding
-        k -= 1
-    while v + k * slope <= threshold:
-        k += 1
-    return k if k <= n_steps else -1
+@inline
+def if_margin(v, r, c, threshold):
+    """``v(s) - threshold = (v - threshold) + r c s``."""
+    rate = r * c
+    if rate <= 0.0:
+        return MARGIN_NONE, 0.0, 0.0, 0.0, 1.0, 1.0
+    return MARGIN_LINEAR, v - threshold, rate, 0.0, 1.0, 1.0

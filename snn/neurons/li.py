@@ -1,10 +1,11 @@
 """Leaky integrator (NIR ``LI``): ``tau dv/dt = (v_leak - v) + r*I``, no spikes; its output is ``v``.
 
-Clocked step: ``u = a*v + b0 + kc*c + g*q`` with LIF's coefficients (exact or euler); the output at
-a step is ``u`` (the membrane just after that step's input), and ``v = u``.
+Clocked step: ``lif.lif_step`` with LIF's coefficients (exact or euler) and an infinite threshold; the
+output at a step is ``u`` (the membrane just after that step's input), and ``v = u``.
 
-Event-driven rules: the same as LIF's (``li_advance = lif_advance``, ``li_receive = lif_receive``).
-An LI is a readout: it may feed only output nodes (its output is an analog value, not spikes).
+Event-driven rules: LIF's (``lif_advance``, ``lif_receive``; re-exported here as ``li_advance`` and
+``li_receive``). An LI is a readout: it may feed only output nodes (its output is an analog value, not
+spikes).
 """
 from __future__ import annotations
 
@@ -13,8 +14,9 @@ from typing import ClassVar
 
 import numpy as np
 
-from .base import Neuron
-from .lif import lif_advance as li_advance  # noqa: F401  (re-exported for the event engine)
+from .base import LI as LI_CODE
+from .base import P_C, P_GAIN, P_R, P_RESET, P_TAU, P_VINF, P_VLEAK, P_VTH, RESET_VALUE, Neuron
+from .lif import lif_advance as li_advance  # noqa: F401  (LI's membrane rule is LIF's)
 from .lif import lif_receive as li_receive  # noqa: F401
 
 
@@ -23,6 +25,7 @@ class LI(Neuron):
     """Leaky-integrator population: ``tau`` (s), ``v_leak``, ``r`` scalars or per-neuron arrays."""
 
     kind: ClassVar[str] = "li"
+    code: ClassVar[int] = LI_CODE
     spiking: ClassVar[bool] = False
     DEFAULT_R_FROM: ClassVar[str | None] = "tau"
     PARAMS: ClassVar[tuple[str, ...]] = ("tau", "v_leak", "r")
@@ -43,3 +46,9 @@ class LI(Neuron):
         n = self.size
         return {"a": a, "b0": k * vl, "kc": k * r, "g": r / tau,
                 "threshold": np.full(n, np.inf), "v_reset": np.zeros(n)}
+
+    def event_parameters(self, c):
+        tau, r, vl = self.param("tau"), self.param("r"), self.param("v_leak")
+        n = self.size
+        return {P_TAU: tau, P_VLEAK: vl, P_R: r, P_GAIN: r / tau, P_VINF: vl + r * c, P_C: np.asarray(c, np.float64),
+                P_VTH: np.full(n, np.inf), P_RESET: np.full(n, float(RESET_VALUE))}
