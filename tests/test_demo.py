@@ -12,13 +12,15 @@ def test_demo_end_to_end(tmp_path, capsys):
     assert main(["demo", "--out", str(out), "--duration", "0.3"]) == 0
     printed = capsys.readouterr().out
     assert "snn" in printed and "efast" in printed and "precision" in printed
+    # the generic EventEngine on the same network gives the detector kernel's corners
+    assert "the same as the detector kernel's" in printed and "NOT the same" not in printed
     for name in ("events_and_corners.mcap", "space_time.png", "frame_0.png", "report.md", "corners.json"):
         assert (out / name).stat().st_size > 0, name
     rows = {r["detector"]: r for r in json.loads((out / "corners.json").read_text())}
-    assert set(rows) == {"snn", "efast"}
+    assert set(rows) == {"snn", "efast", "arc", "harris"}  # all four detectors
     events = encoders.read(out / "events_and_corners.mcap").events
     assert len(events) == rows["snn"]["events"]
-    for det in ("snn", "efast"):
+    for det in rows:
         corners = encoders.read(out / "events_and_corners.mcap", topic=f"/corners/{det}").events
         assert len(corners) == rows[det]["corners"] > 0
         # every corner event is one of the input events
