@@ -180,6 +180,31 @@ def test_leak_events_rate_matches_setting():
     assert np.all(ev["p"] == 1)
 
 
+def test_leak_catch_up_of_due_pixels_equals_walking_every_pixel():
+    """flush() catches up only the pixels whose leak may fire or that are refractory (kernels.due_pixels);
+    walking every pixel instead, as the simulator first did, gives the same events chunk by chunk."""
+    from encoders import scenes
+    sc = scenes.get("shapes", width=60, height=45, duration=1.0, seed=3)
+
+    def run(walk_all):
+        arr = PixelArray(60, 45, get_sensor("ideal", leak_hz=3.0, leak_sigma=0.5, refractory_us=200.0,
+                                          sigma_c=0.03), seed=5)
+        buf = np.empty((45, 60), np.float32)
+        arr.reset(0, sc.render(0.0, out=buf))
+        chunks = []
+        for k in range(1, 301):
+            arr.step(k * 1500, sc.render(k * 1.5e-3, out=buf), sc.dirty)
+            if walk_all:
+                every = np.arange(60 * 45, dtype=np.int64)
+                arr.stats["signal"] += arr._advance(arr.t_us, arr.t_us, every, len(every))
+            chunks.append(arr.flush())
+        return chunks
+
+    a, b = run(False), run(True)
+    assert sum(len(c) for c in a) > 1000 and sum(len(c) for c in a) == sum(len(c) for c in b)
+    assert all(np.array_equal(x, y) for x, y in zip(a, b))
+
+
 def test_refractory_period_is_honoured():
     rng = np.random.default_rng(2)
     i0 = rng.uniform(0.05, 0.1, (10, 10)).astype(np.float32)

@@ -50,7 +50,8 @@ class PixelArray:
         self.ref = np.zeros(n)
         self.lraw = np.zeros(n)                        # log level at each pixel's last update ...
         self.tlast = np.zeros(n)                       # ... and that update's time (us)
-        self._all = np.arange(n, dtype=np.int64)
+        self._due = np.zeros(n, np.int64)
+        self._t_due = np.full(n, -1e300)             # when each pixel's leak may fire (leak_due_times)
         self.blind = np.full(n, kernels.NO_BLIND)
         self._counts = np.zeros(n, np.int64)
         self._lnew = np.zeros(n)
@@ -118,6 +119,7 @@ class PixelArray:
         if self.sensor.noisy:   # a real array starts at random phases, not with every pixel just reset
             self.ref -= self._ref_rng.random(self.ref.shape[0]) * self.con
         self.blind[:] = kernels.NO_BLIND
+        self._t_due[:] = -1e300                       # the first flush looks at every pixel
         self.t_us = self.t_flushed = float(t_us)
         self._n_buf = 0
         self._bus[0] = -1e300
@@ -162,6 +164,9 @@ class PixelArray:
         got = kernels.fill_crossings(*args, self._counts, self.width, *(f[a:b] for f in self._buf))
         if got != total:
             raise RuntimeError(f"simulator kernel wrote {got} events for {total} counted")
+        if self._leaky:
+            kernels.leak_due_times(idx, n_idx, self.lraw, self.leak, self.t_origin, self.ref, self.blind, self.con,
+                                   self._t_due)
         self._n_buf = b
         return total
 
@@ -197,9 +202,12 @@ class PixelArray:
     def flush(self, t_us: float | None = None) -> np.ndarray:
         """All events up to ``t_us`` (default: the last sample) as one sorted chunk."""
         t_us = self.t_us if t_us is None else float(t_us)
-        if self._leaky:   # bring every pixel's leak ramp up to date (changed pixels already are)
+        if self._leaky:   # bring every pixel's leak ramp up to date (changed pixels already are) ...
             t_leak = min(t_us, self.t_us)
-            self.stats["signal"] += self._advance(t_leak, t_leak, self._all, len(self._all))
+            # ... by walking only those a full walk would change (kernels.due_pixels: same events)
+            n_due = kernels.due_pixels(t_leak, self._t_due, self.lraw, self._lnew, self.tlast, self.leak,
+                                       self.t_origin, self.ref, self.blind, self.con, self.coff, self._due)
+            self.stats["signal"] += self._advance(t_leak, t_leak, self._due, n_due)
         parts = self._noise(self.t_flushed, t_us)
         if self._n_buf:
             n, (bt, bx, by, bp) = self._n_buf, self._buf

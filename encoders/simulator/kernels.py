@@ -166,6 +166,48 @@ def _quiet(i, t0, t1, lraw, lnew, tlast, leak, t_origin, r, con, coff):
     return la < hi and la > lo and lb < hi and lb > lo
 
 
+@numba.njit(cache=True, inline="always")
+def _due_time(i, lraw, leak, t_origin, ref, blind, con):
+    """The time (us) from which pixel ``i``'s leak ramp may reach its ON threshold, a microsecond early
+    (``due_pixels`` makes the exact test); at once for a refractory pixel (it may wake up), never for one
+    without leak."""
+    lk = leak[i]
+    if blind[i] > NO_BLIND:
+        return -1e300
+    if lk > 0.0:
+        return t_origin + (ref[i] + con[i] - lraw[i]) / lk - 1.0
+    return 1e300
+
+
+@numba.njit(cache=True)
+def leak_due_times(idx, n_idx, lraw, leak, t_origin, ref, blind, con, t_due):
+    """``t_due`` of the listed pixels (just updated), see ``_due_time``."""
+    for j in range(n_idx):
+        i = idx[j]
+        t_due[i] = _due_time(i, lraw, leak, t_origin, ref, blind, con)
+
+
+@numba.njit(cache=True)
+def due_pixels(t, t_due, lraw, lnew, tlast, leak, t_origin, ref, blind, con, coff, out):
+    """The pixels that a catch-up of every pixel to ``t`` (``count_crossings`` / ``fill_crossings`` over
+    all pixels with ``t0 = t1 = t``) would change beyond their bookkeeping: those in a refractory period
+    (they may wake up) and those whose leak ramp has left the band ``(ref - C_off, ref + C_on)`` (they
+    emit). Candidates come from ``t_due``, the test is ``_quiet``'s (a candidate that passes it gets its
+    ``t_due`` refreshed). Listed into ``out``; returns how many. For every other pixel the catch-up only
+    moves its ``tlast`` forward, which changes nothing later (a ramp is the same ramp split anywhere), so
+    catching up the listed pixels alone gives the same events as walking all of them, for a read of one
+    array."""
+    n = 0
+    for i in range(t_due.shape[0]):
+        if t_due[i] <= t:
+            if blind[i] > NO_BLIND or not _quiet(i, t, t, lraw, lnew, tlast, leak, t_origin, ref[i], con, coff):
+                out[n] = i
+                n += 1
+            else:
+                t_due[i] = max(_due_time(i, lraw, leak, t_origin, ref, blind, con), t)
+    return n
+
+
 @numba.njit(cache=True)
 def count_crossings(t0, t1, idx, n_idx, lraw, lnew, tlast, leak, t_origin, ref, blind, con, coff, refr, counts):
     """Event counts of the listed pixels ``idx[:n_idx]`` from their last update to ``t1`` (into
