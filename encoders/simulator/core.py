@@ -5,7 +5,7 @@ from collections import Counter
 
 import numpy as np
 
-from ..events import EVENT_DTYPE
+from ..events import EVENT_DTYPE, concat_events
 from . import kernels
 from .sensor import Sensor, get_sensor
 
@@ -218,7 +218,7 @@ class PixelArray:
         self.t_flushed = t_us
         if not parts:
             return np.empty(0, EVENT_DTYPE)
-        ev = parts[0] if len(parts) == 1 else np.concatenate(parts)
+        ev = concat_events(parts)
         # sort by time, ties by pixel (row-major), so the order does not depend on how pixels were visited
         key = ev["t"] * (self.width * self.height) + ev["y"].astype(np.int64) * self.width + ev["x"]
         ev = ev[np.argsort(key, kind="stable")]

@@ -168,15 +168,15 @@ def _quiet(i, t0, t1, lraw, lnew, tlast, leak, t_origin, r, con, coff):
 
 @numba.njit(cache=True, inline="always")
 def _due_time(i, lraw, leak, t_origin, ref, blind, con):
-    """The time (us) from which pixel ``i``'s leak ramp may reach its ON threshold, a microsecond early
-    (``due_pixels`` makes the exact test); at once for a refractory pixel (it may wake up), never for one
-    without leak."""
+    """The earliest time (us) at which pixel ``i``'s leak ramp may reach its ON threshold, a microsecond
+    early (``due_pixels`` makes the exact test): from its reference now, or, for a refractory pixel, from
+    the level it will reset to when it wakes at ``blind[i]`` (``C_on / leak`` later); never without leak."""
     lk = leak[i]
+    if not lk > 0.0:
+        return 1e300
     if blind[i] > NO_BLIND:
-        return -1e300
-    if lk > 0.0:
-        return t_origin + (ref[i] + con[i] - lraw[i]) / lk - 1.0
-    return 1e300
+        return blind[i] + con[i] / lk - 1.0
+    return t_origin + (ref[i] + con[i] - lraw[i]) / lk - 1.0
 
 
 @numba.njit(cache=True)
@@ -189,13 +189,14 @@ def leak_due_times(idx, n_idx, lraw, leak, t_origin, ref, blind, con, t_due):
 
 @numba.njit(cache=True)
 def due_pixels(t, t_due, lraw, lnew, tlast, leak, t_origin, ref, blind, con, coff, out):
-    """The pixels that a catch-up of every pixel to ``t`` (``count_crossings`` / ``fill_crossings`` over
-    all pixels with ``t0 = t1 = t``) would change beyond their bookkeeping: those in a refractory period
-    (they may wake up) and those whose leak ramp has left the band ``(ref - C_off, ref + C_on)`` (they
-    emit). Candidates come from ``t_due``, the test is ``_quiet``'s (a candidate that passes it gets its
-    ``t_due`` refreshed). Listed into ``out``; returns how many. For every other pixel the catch-up only
-    moves its ``tlast`` forward, which changes nothing later (a ramp is the same ramp split anywhere), so
-    catching up the listed pixels alone gives the same events as walking all of them, for a read of one
+    """The pixels whose leak ramp has reached a threshold by ``t`` (an ON event is due): listed into
+    ``out``; returns how many. Candidates come from ``t_due``;
+    for a pixel that is not refractory the test is ``_quiet``'s (a candidate that passes it gets its
+    ``t_due`` refreshed); a refractory one is due at its ``t_due`` (its reset at wake-up, then the ramp).
+    A catch-up of every pixel to ``t`` (``count_crossings`` / ``fill_crossings`` over all pixels with
+    ``t0 = t1 = t``) changes the others' state only by bookkeeping that changes nothing later (a ramp is
+    the same ramp split anywhere; a wake-up resets the reference to the level at the wake-up time, when
+    ever it is done), so catching up the listed pixels alone gives the same events for a read of one
     array."""
     n = 0
     for i in range(t_due.shape[0]):
