@@ -1,0 +1,72 @@
+"""Tune a slot-car driver's throttle profile with the thesis' evolutionary rule and save it.
+
+    python -m tasks.envs.slotcar.tune --controller classical --out tasks/envs/slotcar/data
+
+writes ``classical_profile.json`` (or ``spiking_profile.json``) with the profile, the tuning's settings and
+its history (one row per trial). The profiles shipped in ``data/`` were made this way (docs/tasks.md).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+
+import gymnasium
+
+import tasks  # noqa: F401  (registers the environments)
+
+from ..registry import make_controller
+from .evolve import EvolutionParams, evolve, evolve_plan, harden, validate_plan
+
+
+def tune(controller: str = "classical", trials: int = 40, seed: int = 0, harden_rounds: int = 6, plan_trials: int = 30,
+         harden_episodes: int = 10, out_dir: str | None = None, progress: bool = True, start: str | None = None,
+         env_kwargs: dict | None = None, log=print) -> dict:
+    params = EvolutionParams()
+    kw = dict(env_kwargs or {})
+    env = gymnasium.make("mahowald/SlotCar-v0", laps=params.laps_per_trial, **kw)
+    driver = make_controller("SlotCar-v0", controller, env, profile=start or "curvature")
+    plan_trials = 0 if start else plan_trials
+    t0 = time.time()
+    knobs, hist1, hist_v = None, [], []
+    env3 = gymnasium.make("mahowald/SlotCar-v0", laps=3, **kw)
+    if plan_trials:          # stage 1: the rule on the curvature plan's two numbers, then a clean validation
+        _, knobs, hist1 = evolve_plan(env, driver, trials=plan_trials, seed=seed, log=log)
+        _, knobs, hist_v = validate_plan(env3, driver, knobs, rounds=harden_rounds, episodes=harden_episodes, log=log)
+    base = driver.profile.copy()
+    hist, hh = [], []
+    if trials:               # stage 2: the rule on every segment; kept only if it validates and is faster
+        best, hist = evolve(env, driver, trials=trials, seed=seed, params=params, progress=progress, log=log)
+        refined, hh = harden(env3, driver, rounds=1, episodes=harden_episodes, params=params, log=log)
+        faster = hist_v and hh[-1]["mean_lap_s"] and hh[-1]["mean_lap_s"] < hist_v[-1]["mean_lap_s"]
+        final = refined if not hh[-1]["crashes"] and faster else base
+    else:
+        final = base
+    result = {"controller": controller, "trials": trials, "seed": seed, "evolution": params.__dict__,
+              "plan": knobs, "plan_history": hist1, "validation": hist_v, "tuning_s": round(time.time() - t0, 1),
+              "history": hist, "harden": hh, "stage2_kept": final is not base}
+    if out_dir is not None:
+        os.makedirs(out_dir, exist_ok=True)
+        name = "classical" if controller == "classical" else "spiking"
+        path = os.path.join(out_dir, f"{name}_profile.json")
+        final.save(path, meta={k: v for k, v in result.items() if k not in ("history",)}, history=hist)
+        result["path"] = path
+    return result
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--controller", default="classical", choices=["classical", "snn"])
+    ap.add_argument("--trials", type=int, default=40, help="per-segment trials (stage 2)")
+    ap.add_argument("--plan-trials", type=int, default=30, help="trials of the curvature plan's knobs (stage 1)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--start", default=None, help="a profile JSON to start from (default: from curvature)")
+    ap.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "data"))
+    a = ap.parse_args(argv)
+    r = tune(a.controller, a.trials, a.seed, out_dir=a.out, start=a.start, plan_trials=a.plan_trials)
+    print(json.dumps({k: v for k, v in r.items() if k != "history"}, indent=1))
+
+
+if __name__ == "__main__":
+    main()
