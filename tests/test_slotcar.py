@@ -235,7 +235,7 @@ def test_bump_raises_a_tent_and_lifts_the_brake_and_brake_lands_before_the_crash
     d = out.throttle - prof.throttle
     raised = np.flatnonzero(d > 0)
     assert 15 <= len(raised) <= 21 and d.max() == pytest.approx(0.04, abs=0.005)
-    assert np.array_equal(np.flatnonzero(~out.brake), raised)     # the brake lifted exactly under the bump
+    assert np.array_equal(np.flatnonzero(out.brake < 0.5), raised)     # the brake lifted exactly under the bump
     b = add_brake(ThrottleProfile(np.full(200, 0.5)), _Seg(), 100, p)
     assert np.array_equal(np.flatnonzero(b.brake), np.arange(100 - 8 - 5, 100 - 8))   # 1 cm per segment
     w = add_brake(ThrottleProfile(np.full(200, 0.5)), _Seg(), 3, p)
@@ -267,3 +267,33 @@ def test_human_driver_is_late_and_noisy_but_drives():
     c, d = run_episode(env, noisy, seed=1), run_episode(env, noisy, seed=1)
     assert c.final_info == d.final_info                                     # seeded
     assert a.final_info["lap_times"][0] > 4.0
+
+
+def test_spiking_driver_is_plain_nir_and_localises_the_car_from_its_events():
+    import nir
+    import snn
+    from snn.engines.event import EventEngine
+    from tasks.envs.slotcar.spiking import SpikingDriver, SpikingParams
+    env = SlotCarEnv(laps=1)
+    P = SpikingParams()
+    drv = SpikingDriver(env.track, ThrottleProfile(np.full(P.n_places, 0.5)), P)
+    g = drv.to_nir()
+    assert isinstance(g, nir.NIRGraph)
+    assert {type(n).__name__ for n in g.nodes.values()} == {"Input", "Output", "SumPool2d", "Flatten", "Linear",
+                                                            "LIF", "LI"}
+    back = snn.from_nir(g, dt=P.dt)
+    assert set(back.nodes) >= {"where", "place", "wta", "readout", "drive"}
+    eng = EventEngine(drv.net, record=["place"])
+    obs, info = env.reset(seed=4)
+    spikes, truth = [], []
+    for _ in range(700):
+        obs, *_, info = env.step(np.array([0.55, 0.0], np.float32))
+        ev = events_from_obs(obs)
+        spikes.append(eng.run(ev, until_t=info["t"] * 1e6))
+        truth.append((info["t"], info["track_position_m"]))
+    s = np.concatenate(spikes)
+    tt = np.array(truth)
+    L = env.track.length_m
+    front = (np.interp(s["t"], tt[:, 0], tt[:, 1]) + 0.5 * env.car.length) / L * P.n_places
+    err = (s["index"] + 0.5 - front + P.n_places / 2) % P.n_places - P.n_places / 2
+    assert len(s) > 300 and np.percentile(np.abs(err), 99) < 1.5      # places of 4.5 cm

@@ -152,11 +152,14 @@ class CarTracker:
 
 
 class ThrottleProfile:
-    """Throttle (0..1) and brake flag per segment of the track (a vertex, or a spiking place cell)."""
+    """Throttle (0..1) and brake per segment of the track (a vertex, or a spiking place cell). ``brake`` is
+    the fraction of the segment to brake over (0 or 1 for the rule's flags; a fraction where a segment
+    holds the start or end of a braking zone); a driver brakes in a segment where it is above 1/2."""
 
     def __init__(self, throttle, brake=None):
         self.throttle = np.clip(np.asarray(throttle, np.float64), 0.0, 1.0).copy()
-        self.brake = np.zeros(len(self.throttle), bool) if brake is None else np.asarray(brake, bool).copy()
+        self.brake = np.zeros(len(self.throttle)) if brake is None else \
+            np.clip(np.asarray(brake, np.float64), 0.0, 1.0).copy()
         if self.brake.shape != self.throttle.shape:
             raise ValueError("throttle and brake profiles differ in length")
 
@@ -168,7 +171,7 @@ class ThrottleProfile:
 
     def at(self, i: int) -> tuple[float, bool]:
         i = int(i) % len(self.throttle)
-        return float(self.throttle[i]), bool(self.brake[i])
+        return float(self.throttle[i]), bool(self.brake[i] > 0.5)
 
     @classmethod
     def from_curvature(cls, track: Track, n: int, low: float = 0.45, high: float = 0.75,
@@ -189,14 +192,17 @@ class ThrottleProfile:
 
     @classmethod
     def from_plan(cls, track: Track, n: int, car, a_lat: float, brake_frac: float, lead_m: float = 0.0,
-                  ) -> "ThrottleProfile":
+                  guard_m: float = 0.008, pool: str = "min") -> "ThrottleProfile":
         """``n`` segments from a speed plan on the track's curvature: the speed each curve allows at a
         lateral acceleration ``a_lat`` (m/s^2, on the curvature averaged over the car), reached by
         braking at ``brake_frac`` of the motor brake's deceleration before it and by full throttle
         after it (``car``'s full-throttle acceleration and braking, as measured on a straight); the
         throttle holds the planned speed (``car.throttle_for``, the throttle-to-speed map), 1 where the
-        plan accelerates, and the brake is on where the plan brakes. ``lead_m`` shifts the profile
-        earlier along the track."""
+        plan accelerates, and the brake is on where the plan brakes; ``guard_m``: the throttle rises
+        that much later than the plan says (the position the profile is read at may lead by a few
+        millimetres). ``lead_m`` shifts the profile earlier along the track. ``pool``: how the plan's
+        samples make a segment's value: ``"min"`` (the lowest throttle, brake if any sample brakes) or
+        ``"mean"`` (averages: the fraction of the segment that brakes)."""
         k = np.abs(track.smoothed_kappa(car.length / track.m_per_px)) / track.m_per_px
         ds = 0.25 * track.m_per_px
         v = np.minimum(car.top_speed, np.sqrt(a_lat / np.maximum(k, 1e-9)))
@@ -218,17 +224,26 @@ class ThrottleProfile:
         thr = np.array([car.throttle_for(x) for x in v])
         thr[phase == 1] = 1.0
         brake = phase == -1          # (the throttle there is the one holding the planned speed)
+        g = max(0, int(round(guard_m / ds)))
+        if g:        # accelerate only once the car is guard_m past the point the plan allows it (the
+            # driver's estimate of where the car is may lead by that much)
+            thr = np.lib.stride_tricks.sliding_window_view(np.concatenate([thr[-g:], thr]), g + 1).min(axis=1)
         shift = int(round(lead_m / ds))
         thr, brake = np.roll(thr, -shift), np.roll(brake, -shift)
         seg = np.floor(np.arange(m) * n / m).astype(np.int64)
-        out_t = np.full(n, 1.0)
-        np.minimum.at(out_t, seg, thr)
-        out_b = np.zeros(n, bool)
-        np.logical_or.at(out_b, seg, brake)
+        count = np.bincount(seg, minlength=n)
+        if pool == "min":              # the most careful value of each segment
+            out_t = np.full(n, 1.0)
+            np.minimum.at(out_t, seg, thr)
+            out_b = np.zeros(n)
+            np.maximum.at(out_b, seg, brake.astype(np.float64))
+        else:                          # "mean": the average (a population read-out interpolates)
+            out_t = np.bincount(seg, weights=thr, minlength=n) / count
+            out_b = np.bincount(seg, weights=brake.astype(np.float64), minlength=n) / count
         return cls(out_t, out_b)
 
     def to_dict(self) -> dict:
-        return {"throttle": [round(float(v), 5) for v in self.throttle], "brake": [int(b) for b in self.brake]}
+        return {"throttle": [round(float(v), 5) for v in self.throttle], "brake": [round(float(b), 4) for b in self.brake]}
 
     @classmethod
     def from_dict(cls, d) -> "ThrottleProfile":
@@ -257,6 +272,8 @@ class ClassicalDriver(Controller):
     segment per track vertex (default: the tuned profile for the default track, else from curvature)."""
 
     name = "classical"
+    plan_pool = "min"              # a vertex's value: the most careful sample of the plan on it ...
+    plan_guard_m = 0.008           # ... accelerating 8 mm later than the plan (the tracker's error)
 
     def __init__(self, track: Track, profile: ThrottleProfile | None = None, tracker: TrackerParams | None = None,
                  driver: DriverParams | None = None, width: int = 240, height: int = 180):

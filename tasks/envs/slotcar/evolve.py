@@ -59,7 +59,7 @@ def add_bump(profile: ThrottleProfile, rng, p: EvolutionParams) -> ThrottleProfi
     shape = 1.0 - np.abs(k) / (width / 2 + 1)
     idx = (centre + k) % n
     out.throttle[idx] = np.clip(out.throttle[idx] + p.bump * shape, 0.0, 1.0)
-    out.brake[idx] = False
+    out.brake[idx] = 0.0
     return out
 
 
@@ -69,7 +69,7 @@ def add_brake(profile: ThrottleProfile, driver, crash_segment: int, p: Evolution
     out = profile.copy()
     gap, length = _segments(driver, p.brake_gap_m), _segments(driver, p.brake_m)
     end = crash_segment - gap
-    out.brake[np.arange(end - length, end) % n] = True
+    out.brake[np.arange(end - length, end) % n] = 1.0
     return out
 
 
@@ -101,7 +101,7 @@ def evolve(env, driver, trials: int = 200, seed: int = 0, params: EvolutionParam
         laps = info["lap_times"]
         row = {"trial": k, "crash": bool(info["crash"]), "laps": len(laps),
                "mean_lap_s": float(np.mean(laps)) if laps else None, "mean_throttle": float(current.throttle.mean()),
-               "brake_segments": int(current.brake.sum())}
+               "brake_segments": int((current.brake > 0.5).sum())}
         if info["crash"] or not info.get("finished", False):
             crash_at = driver.segment_of(info["track_position_m"])
             row["crash_segment"] = crash_at
@@ -147,7 +147,9 @@ def evolve_plan(env, driver, trials: int = 30, seed: int = 0, params: PlanParams
     best, best_knobs, best_lap = None, None, math.inf
     history = []
     for k in range(trials):
-        prof = ThrottleProfile.from_plan(u.track, driver.n_segments, u.car, knobs["a_lat"], knobs["brake_frac"])
+        prof = ThrottleProfile.from_plan(u.track, driver.n_segments, u.car, knobs["a_lat"], knobs["brake_frac"],
+                                         pool=getattr(driver, "plan_pool", "min"),
+                                         guard_m=getattr(driver, "plan_guard_m", 0.008))
         _apply(driver, prof)
         rec = run_episode(env, driver, seed=1000 + seed * 100003 + k, record=False)
         info = rec.final_info
@@ -177,14 +179,16 @@ def evolve_plan(env, driver, trials: int = 30, seed: int = 0, params: PlanParams
 
 def validate_plan(env, driver, knobs: dict, rounds: int = 6, episodes: int = 10, seed: int = 10_000,
                   params: PlanParams | None = None, log=None) -> tuple[ThrottleProfile, dict, list]:
-    """Run the plan ``knobs`` on ``episodes`` fresh seeds; while any crashes, back off (the crash rule:
-    lower ``a_lat`` by ``a_step`` and brake earlier by ``brake_step``) and run a new round."""
+    """Run the plan ``knobs`` on ``episodes`` fresh seeds; while any crashes, back off (``a_lat`` down by
+    ``a_step``, ``brake_frac`` by half a ``brake_step``) and run a new round."""
     p = params or PlanParams()
     u = env.unwrapped
     knobs = dict(knobs)
     history = []
     for r in range(rounds):
-        prof = ThrottleProfile.from_plan(u.track, driver.n_segments, u.car, knobs["a_lat"], knobs["brake_frac"])
+        prof = ThrottleProfile.from_plan(u.track, driver.n_segments, u.car, knobs["a_lat"], knobs["brake_frac"],
+                                         pool=getattr(driver, "plan_pool", "min"),
+                                         guard_m=getattr(driver, "plan_guard_m", 0.008))
         _apply(driver, prof)
         crashes, laps = 0, []
         for e in range(episodes):
@@ -199,7 +203,7 @@ def validate_plan(env, driver, knobs: dict, rounds: int = 6, episodes: int = 10,
         if not crashes:
             return prof, knobs, history
         knobs["a_lat"] -= p.a_step
-        knobs["brake_frac"] = max(0.3, knobs["brake_frac"] - p.brake_step)
+        knobs["brake_frac"] = max(0.3, knobs["brake_frac"] - p.brake_step / 2)
     return prof, knobs, history
 
 

@@ -94,7 +94,7 @@ def plots(records, env, out_dir: str, label: str = "") -> list:
     ax.set_ylabel("lap time (s)")
     ax.set_title(f"SlotCar-v0 {label}: lap times of {len(records)} episodes (x: crash)")
     ax.grid(alpha=0.3)
-    if len(records) <= 8:
+    if len(records) <= 8 and any(_laps(r) for r in records):
         ax.legend(fontsize=8)
     p = os.path.join(out_dir, "lap_times.png")
     fig.tight_layout()

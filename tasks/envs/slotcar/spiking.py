@@ -5,14 +5,15 @@ about each place.
 The network (``build_network``; every node is a plain layer, so it saves, exports to NIR and maps to
 hardware like any other):
 
-    input (1, 180, 240) events -> SumPool2d 4x4 -> Flatten -> Linear "where" (2 700 -> P)
+    input (2, 180, 240) events -> SumPool2d 4x4 -> Flatten -> Linear "where" (2 x 2 700 -> P)
         -> LIF "place" (P place cells)  <- Linear "wta" (P x P, recurrent: lateral inhibition on the ring)
         -> Linear "readout" (P -> 3) -> LI "drive" (3 leaky integrators)
 
-- ``pool`` / ``where``: events (either polarity) are summed over 4x4 pixel blocks; each block the track
+- ``pool`` / ``where``: events are summed over 4x4 pixel blocks per polarity; each ON block the track
   passes through (pixels within ``radius_px`` of the centre line) excites the place cell that most of its
   track pixels belong to (by their nearest track vertex, ``Track.vertex_lut``; ``P`` places of equal
-  length), weight ``w_in``; other blocks have no synapse.
+  length), weight ``w_in``; OFF blocks and blocks off the track have no synapse. The car is brighter
+  than the track, so its ON events are its front edge: the place code says where the car's front is.
 - ``place``: a cell fires when ``~threshold / w_in`` events of its stretch of track arrive within its time
   constant: the car's outline does that; scattered noise (0.1 Hz per pixel, hot pixels) does not.
 - ``wta``: a spike inhibits the place cells 2 to ``inh_reach`` places away on either side (``w_inh``, one
@@ -25,8 +26,9 @@ hardware like any other):
   ``v2`` has decayed below ``lost_below`` no place is active (standing start, car lost) and the driver
   gives ``start_throttle``.
 
-The per-place weights are the driver's throttle profile (``ThrottleProfile`` with ``P`` segments, a
-place ahead of where it is read, ``lead_places``): they start from the curvature plan and are tuned in
+The per-place weights are the driver's throttle profile (``ThrottleProfile`` with ``P`` segments, where
+the car's centre is when its front is at the place, plus ``lead_m`` for the loop's latency, interpolated
+between segments): they start from the curvature plan and are tuned in
 the loop, with this network driving, by the same evolutionary rule as the classical driver
 (``tasks.envs.slotcar.evolve``); the tuned weights for the default track ship in
 ``data/spiking_profile.json``.
@@ -60,9 +62,9 @@ class SpikingParams:
     threshold: float = 2.5
     w_inh: float = 1.5
     inh_reach: int = 8            # a place cell inhibits the cells 2..inh_reach places away
-    tau_drive: float = 3e-3
+    tau_drive: float = 2e-3
     dt: float = 1e-4              # the recurrent (winner-take-all) edge's one-step delay
-    lead_places: int = 1
+    lead_m: float = 0.01          # read the profile this far ahead of the car's centre (latency)
     lost_below: float = 0.05
     start_throttle: float = 0.45
 
@@ -82,7 +84,7 @@ def place_map(track: Track, width: int, height: int, n_places: int, radius_px: f
 
 
 def build_network(track: Track, profile: ThrottleProfile, params: SpikingParams | None = None,
-                  width: int = 240, height: int = 180) -> snn.Network:
+                  width: int = 240, height: int = 180, car_length_m: float = 0.07) -> snn.Network:
     """The spiking driver's network for ``track`` with read-out weights from ``profile`` (see the module
     docstring)."""
     p = params or SpikingParams()
@@ -90,16 +92,23 @@ def build_network(track: Track, profile: ThrottleProfile, params: SpikingParams 
     if len(profile) != P:
         raise ValueError(f"the profile has {len(profile)} segments, the network {P} places")
     places = place_map(track, width, height, P, p.radius_px, p.pool).ravel()
-    w = np.zeros((P, places.size), np.float32)
+    w = np.zeros((P, 2 * places.size), np.float32)          # (OFF, ON) channels, flattened channel-major
     on_track = np.flatnonzero(places >= 0)
-    w[places[on_track], on_track] = p.w_in
+    w[places[on_track], places.size + on_track] = p.w_in      # ON events only: the car's front edge
     inh = np.zeros((P, P), np.float32)                   # lateral inhibition beyond the neighbours
     for d in range(2, p.inh_reach + 1):
         for sgn in (1, -1):
             inh[(np.arange(P) + sgn * d) % P, np.arange(P)] = -p.w_inh
-    lead = np.roll(np.arange(P), -p.lead_places)         # place q reads the profile of place q + lead
-    ro = np.stack([profile.throttle[lead], profile.brake[lead].astype(np.float64), np.ones(P)]).astype(np.float32)
-    net = snn.Network(input_shape=(1, height, width), dt=p.dt)
+    # place q (the car's front there) reads the profile where the car's centre is, lead_m further on
+    shift = (p.lead_m - 0.5 * car_length_m) / track.length_m * P
+    q = (np.arange(P) + 0.5 + shift) % P - 0.5
+    lo = np.floor(q).astype(np.int64)
+    f = q - lo
+    lo, hi = lo % P, (lo + 1) % P
+    thr = (1 - f) * profile.throttle[lo] + f * profile.throttle[hi]
+    brk = (1 - f) * profile.brake[lo] + f * profile.brake[hi]
+    ro = np.stack([thr, brk, np.ones(P)]).astype(np.float32)
+    net = snn.Network(input_shape=(2, height, width), dt=p.dt)
     net.add("pool", snn.SumPool2d(p.pool))
     net.add("flat", snn.Flatten())
     net.add("where", snn.Linear(weight=w, bias=False))
@@ -123,15 +132,18 @@ class SpikingDriver(Controller):
     """The spiking driver (see the module docstring)."""
 
     name = "snn"
+    plan_pool = "mean"             # a place's read-out weight: the plan averaged over the place ...
+    plan_guard_m = 0.025           # ... accelerating 2.5 cm later than the plan (the place code's spread)
 
     def __init__(self, track: Track, profile: ThrottleProfile | None = None, params: SpikingParams | None = None,
-                 width: int = 240, height: int = 180):
+                 width: int = 240, height: int = 180, car_length_m: float = 0.07):
         from snn.engines.event import EventEngine
         self._engine_cls = EventEngine
         self.params = params or SpikingParams()
         self.track = track
         self.track_length_m = track.length_m
         self.width, self.height = width, height
+        self.car_length_m = car_length_m
         self.n_segments = self.params.n_places
         self.set_profile(profile or ThrottleProfile.from_curvature(track, self.n_segments))
         self._ev = np.empty(0, EVENT_DTYPE)
@@ -139,7 +151,7 @@ class SpikingDriver(Controller):
     def set_profile(self, profile: ThrottleProfile) -> None:
         """New read-out weights (the network is rebuilt and recompiled)."""
         self.profile = profile.copy()
-        self.net = build_network(self.track, self.profile, self.params, self.width, self.height)
+        self.net = build_network(self.track, self.profile, self.params, self.width, self.height, self.car_length_m)
         self.engine = self._engine_cls(self.net)
 
     def segment_of(self, track_position_m: float) -> int:
@@ -191,7 +203,7 @@ def make_spiking(env, profile: str | ThrottleProfile | None = None, **kw) -> Spi
         profile = loaded if len(loaded) == params.n_places else None
     elif isinstance(profile, str):
         profile = None
-    return SpikingDriver(u.track, profile, params, u.width, u.height)
+    return SpikingDriver(u.track, profile, params, u.width, u.height, u.car.length)
 
 
 __all__ = ["SpikingDriver", "SpikingParams", "build_network", "place_map", "make_spiking"]
