@@ -15,8 +15,11 @@ docs/formats-inivation.md):
   polarity bit 11 (1 = ON), bit 10 = external-input special event. APS: bits 10-11 readout (0 reset,
   1 signal), ADC value bits 0-9, x/y as DVS. IMU (``IMUSample``): ``addr & 0x80000C00 == 0x80000C00``,
   code bits 28-30 (0..6 = ax, ay, az, temp, gx, gy, gz), int16 sample bits 12-27, seven words per sample.
-  The y address has a bottom-left origin (SensorsINI's aedat4to2 writes ``raw_y = height-1-y`` from
-  top-left DV data and keeps x), so ``y = height - 1 - raw_y`` and ``x = raw_x``.
+  Orientation as jAER's ``DavisBaseCamera.DavisEventExtractor`` (which wrote these files) has it: a DVS
+  event is at ``x = sizeX - 1 - raw_x``, an APS sample at ``x = raw_x`` (the two column counters run in
+  opposite directions; jAER draws both into one picture), and y counts from the bottom in both. In the
+  top-left frame: DVS ``x = width - 1 - raw_x``, APS ``x = raw_x``, ``y = height - 1 - raw_y``. tonic's
+  ``read_davis_346`` agrees. The evidence is in docs/formats-inivation.md.
 
 IMU scaling is jAER's ``IMUSample`` with its camera-frame signs (ax, gx and gz negated), temperature
 raw/340 + 35 C. The full-scale ranges come from the header's ``ImuAccelScale`` / ``ImuGyroScale``
@@ -96,6 +99,10 @@ def detect_camera(lines):
 class Aedat2Reader(Reader):
     """Options: ``camera`` ("DVS128", "DAVIS240", "DAVIS346", ...) overrides detection from the header
     (without a usable header line, addresses above 16 bits mean DAVIS240 geometry, else DVS128)."""
+    description = "a jAER AEDAT 2.0 file"
+    magic = (b"#!AER-DAT2", b"#!AER-DAT1")
+    needs_signature = True
+    container_keys = frozenset({"aedat_version", "header", "time_backsteps", "time_wraps", "imu_full_scale"})
     name = "aedat2"
     extensions = (".aedat", ".aedat2")
     block_events = 1 << 20
@@ -138,9 +145,8 @@ class Aedat2Reader(Reader):
         self._gyro_scale = 1.0 / GYRO_LSB_PER_DPS[gyr]
 
     @classmethod
-    def sniff(cls, head, path):
-        return head.startswith((b"#!AER-DAT2", b"#!AER-DAT1")) or (
-            head.startswith(b"#") and not head.startswith(b"#!AER-DAT"))
+    def sniff(cls, head, path):   # also old jAER files whose header has no version line
+        return cls.claims(head) or (head.startswith(b"#") and not head.startswith(b"#!AER-DAT"))
 
     def _guess_camera(self):
         self._f.seek(self.data_start)
@@ -166,7 +172,8 @@ class Aedat2Reader(Reader):
             buf = self._f.read(step)
             whole = len(buf) // self.record * self.record
             if whole < len(buf):
-                self.skipped["truncated_record"] += 1
+                self.cut(len(buf) - whole, f"file ends inside a {self.record}-byte record",
+                         self._f.tell() - (len(buf) - whole))
                 buf = buf[:whole]
             if not buf:
                 break
