@@ -161,7 +161,7 @@ def test_episode_video_is_an_mp4_with_the_frames(tmp_path):
     ok, frame = cap.read()
     assert ok and frame.shape[:2] == (540, 1444)
     assert rec.truncated and abs(n - (1 + 0.5 * 40)) <= 1
-    assert not os.path.exists(path + ".part.mp4")
+    assert not os.path.exists(path + ".partial.mp4") and not os.path.exists(path + ".partial")
 
 
 def test_control_rate_is_a_parameter():

@@ -22,7 +22,7 @@ def test_list(capsys):
 
 def test_eval_prints_exactly_the_listed_keys(capsys):
     assert main(["task", "eval", "SlotCar-v0", "--controller", "classical", "--episodes", "1",
-                 "--env-arg", "max_seconds=0.3", "--json"]) == 0
+                 "--env-arg", "max_seconds=0.3", "--latency", "2ms", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert set(out) == EVAL_KEYS_SLOT
     assert out["episodes"] == 1 and out["success_pct"] == 0.0 and out["control_hz"] == pytest.approx(666.667)

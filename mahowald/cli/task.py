@@ -18,6 +18,7 @@ import os
 import sys
 
 from . import CLIError
+from ._args import duration
 
 
 def register(sub):
@@ -41,6 +42,8 @@ def register(sub):
                        help="environment parameter (JSON value), repeatable, e.g. --env-arg laps=2")
         q.add_argument("--controller-arg", action="append", default=[], metavar="KEY=VALUE",
                        help="controller parameter (JSON value), repeatable")
+        q.add_argument("--latency", type=duration, default=None, metavar="DURATION",
+                       help="the sensor's latency (seconds, or 3ms / 250us; default: the preset's)")
         q.add_argument("--no-progress", action="store_true", help="no progress bar")
         if name == "run":
             q.add_argument("--out", required=True, help="output folder")
@@ -64,6 +67,13 @@ def _kv(items, flag):
         except json.JSONDecodeError:
             out[k] = v
     return out
+
+
+def _env_kwargs(args) -> dict:
+    kw = _kv(args.env_arg, "--env-arg")
+    if args.latency is not None:
+        kw["latency"] = args.latency
+    return kw
 
 
 def _spec(args):
@@ -96,7 +106,7 @@ def _evaluate(spec, controller, args, records=None, video=None):
     from tasks.envs.runner import evaluate
     try:
         return evaluate(spec.name, controller, episodes=args.episodes, seed=args.seed,
-                        env_kwargs=_kv(args.env_arg, "--env-arg"),
+                        env_kwargs=_env_kwargs(args),
                         controller_options=_kv(args.controller_arg, "--controller-arg"),
                         progress=not args.no_progress and sys.stderr.isatty(), records=records, first_video=video)
     except TypeError as e:
@@ -148,7 +158,7 @@ def cmd_run(args):
     out = _evaluate(spec, args.controller, args, records, video)
     from tasks.envs.registry import load
     import gymnasium
-    env = gymnasium.make(spec.env_id, **_kv(args.env_arg, "--env-arg"))
+    env = gymnasium.make(spec.env_id, **_env_kwargs(args))
     if records:
         env.reset(seed=records[0].seed)        # the plots draw the first episode's world
     pngs = load(spec.report + ":plots")(records, env, args.out, label=args.controller)
@@ -161,10 +171,9 @@ def cmd_run(args):
     summary = {**{k: v for k, v in out.items() if k != "extra"}, "summary": out["extra"], "episodes": episodes,
                "files": [os.path.basename(f) for f in files]}
     path = os.path.join(args.out, "summary.json")
-    tmp = path + ".tmp"
-    with open(tmp, "w") as f:
+    from encoders import _atomic
+    with _atomic.atomic_output(path) as tmp, open(tmp, "w") as f:
         json.dump(summary, f, indent=1, default=float)
-    os.replace(tmp, path)
     metric = out.get(spec.metric)
     print(f"{spec.name} {args.controller}: {args.episodes} episode(s), success {out['success_pct']} %, "
           f"{spec.metric} {metric}, controller {out['cpu_pct_of_one_core']} % of a core at {out['control_hz']} Hz, "

@@ -7,17 +7,20 @@ import numpy as np
 
 
 class VideoWriter:
-    """Write RGB uint8 frames (all of one size) to ``path`` (.mp4: MPEG-4 part 2, .avi: MJPG). Written to a
-    temporary file and moved into place on ``close``, so a failed run leaves no half file."""
+    """Write RGB uint8 frames (all of one size) to ``path`` (.mp4: MPEG-4 part 2, .avi: MJPG). Written under
+    ``encoders._atomic``'s partial name and moved into place on ``close``; ``abort`` (or an exception in a
+    ``with`` block) leaves nothing. The folder must exist."""
 
     def __init__(self, path: str, fps: float = 50.0):
         if not str(path).lower().endswith((".mp4", ".avi")):
             raise ValueError(f"{path}: a video needs the extension .mp4 or .avi")
         if not fps > 0:
             raise ValueError("fps must be positive")
-        self.path = str(path)
+        from encoders import _atomic
+        self.path = _atomic.check_target(str(path))
         self.fps = float(fps)
-        self._tmp = self.path + ".part" + os.path.splitext(self.path)[1]
+        # encoders._atomic's partial name, plus the extension OpenCV picks the container from
+        self._tmp = _atomic.partial_path(self.path) + os.path.splitext(self.path)[1]
         self._writer = None
         self.frames = 0
 
@@ -27,8 +30,6 @@ class VideoWriter:
         if f.ndim != 3 or f.shape[2] != 3 or f.dtype != np.uint8:
             raise ValueError(f"a video frame must be uint8 (H, W, 3), not {f.dtype} {f.shape}")
         if self._writer is None:
-            d = os.path.dirname(os.path.abspath(self.path))
-            os.makedirs(d, exist_ok=True)
             fourcc = cv2.VideoWriter_fourcc(*("mp4v" if self.path.lower().endswith(".mp4") else "MJPG"))
             self._size = (f.shape[1], f.shape[0])
             self._writer = cv2.VideoWriter(self._tmp, fourcc, self.fps, self._size)

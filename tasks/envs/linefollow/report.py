@@ -47,8 +47,7 @@ def plots(records, env, out_dir: str, label: str = "") -> list:
     if len(records) <= 8:
         ax.legend(fontsize=8)
     p = os.path.join(out_dir, "lateral_error.png")
-    fig.tight_layout()
-    fig.savefig(p, dpi=110)
+    _save(fig, p)
     plt.close(fig)
     paths.append(p)
 
@@ -71,11 +70,18 @@ def plots(records, env, out_dir: str, label: str = "") -> list:
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
     p = os.path.join(out_dir, "path.png")
-    fig.tight_layout()
-    fig.savefig(p, dpi=110)
+    _save(fig, p)
     plt.close(fig)
     paths.append(p)
     return paths
+
+
+def _save(fig, path) -> None:
+    """The figure as a PNG, written atomically (encoders._atomic)."""
+    from encoders import _atomic
+    fig.tight_layout()
+    with _atomic.atomic_output(path) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
 
 
 __all__ = ["summary", "plots"]

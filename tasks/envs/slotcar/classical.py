@@ -250,10 +250,10 @@ class ThrottleProfile:
         return cls(d["throttle"], d["brake"])
 
     def save(self, path, **meta) -> None:
-        tmp = f"{path}.tmp"
-        with open(tmp, "w") as f:
+        """JSON (with ``meta`` beside the arrays), written atomically."""
+        from encoders import _atomic
+        with _atomic.atomic_output(path) as tmp, open(tmp, "w") as f:
             json.dump({**meta, **self.to_dict()}, f)
-        os.replace(tmp, path)
 
     @classmethod
     def load(cls, path) -> "ThrottleProfile":

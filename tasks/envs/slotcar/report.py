@@ -78,8 +78,7 @@ def plots(records, env, out_dir: str, label: str = "") -> list:
     ax.legend(loc="upper left", fontsize=8)
     ax.grid(alpha=0.3)
     p = os.path.join(out_dir, "speed_profile.png")
-    fig.tight_layout()
-    fig.savefig(p, dpi=110)
+    _save(fig, p)
     plt.close(fig)
     paths.append(p)
 
@@ -97,8 +96,7 @@ def plots(records, env, out_dir: str, label: str = "") -> list:
     if len(records) <= 8 and any(_laps(r) for r in records):
         ax.legend(fontsize=8)
     p = os.path.join(out_dir, "lap_times.png")
-    fig.tight_layout()
-    fig.savefig(p, dpi=110)
+    _save(fig, p)
     plt.close(fig)
     paths.append(p)
 
@@ -120,11 +118,18 @@ def plots(records, env, out_dir: str, label: str = "") -> list:
     ax.set_title(f"{u.track.name} track: {u.track.length_cm:.0f} cm, {u.track.turns()} turns")
     ax.legend(fontsize=8, loc="lower right")
     p = os.path.join(out_dir, "track_speed.png")
-    fig.tight_layout()
-    fig.savefig(p, dpi=110)
+    _save(fig, p)
     plt.close(fig)
     paths.append(p)
     return paths
+
+
+def _save(fig, path) -> None:
+    """The figure as a PNG, written atomically (encoders._atomic)."""
+    from encoders import _atomic
+    fig.tight_layout()
+    with _atomic.atomic_output(path) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
 
 
 __all__ = ["summary", "races", "plots"]

@@ -191,7 +191,9 @@ class Track:
         return {"name": self.name, **self.source}
 
     def save(self, path) -> None:
-        with open(path, "w") as f:
+        """The vertex list as JSON, written atomically."""
+        from encoders import _atomic
+        with _atomic.atomic_output(path) as tmp, open(tmp, "w") as f:
             json.dump(self.to_dict(), f, indent=1)
 
     @classmethod
