@@ -20,6 +20,7 @@ import numpy as np  # noqa: E402
 
 import snn  # noqa: E402
 from encoders.events import make_events  # noqa: E402
+from snn.engines import _event_exact as ex  # noqa: E402
 from snn.engines.event import EventEngine  # noqa: E402
 
 H, W = 180, 240
@@ -68,7 +69,8 @@ def bench(mode: str, events: np.ndarray, repeats: int = 5, fast: bool = True) ->
         "name": f"event_engine_{mode}{'' if fast else '_general'}_conv3x3_2to4_lif_{H}x{W}",
         "mode": mode,
         "path": "fast" if fast else "general",
-        "input_group_loop": bool(eng.input_groups_fast),  # exact mode: _event_fast.conv_lif_groups runs
+        # exact mode: _event_exact._input_groups runs the camera front end's groups of input events
+        "input_group_loop": bool(mode == "exact" and ex.input_group_projection(eng.program.arrays) >= 0),
         "input_events": counts["input_events"],
         "synaptic_events": counts["synaptic_events"],
         "spikes": counts["spikes"],

@@ -55,7 +55,7 @@ def corner_windows(events, width, height, n, size=9, window_us=100_000, dt_us=10
 
 def bench_corners(n_windows):
     from encoders import scenes
-    from snn.engines.event import events_to_raster
+    from snn.bridge import to_input
     from tasks.corners.spiking import SpikingParams, build_network
     dt = 1e-4
     sources = [("shapes (simulated)", scenes.get("shapes", duration=0.3).events(seed=0).read())]
@@ -66,11 +66,10 @@ def bench_corners(n_windows):
     maps = {t: map_network(net, t) for t in ("spinnaker1", "truenorth")}
     for name, rec in sources:
         ev = rec.events
-        w = int(rec.width or ev["x"].max() + 1)
-        h = int(rec.height or ev["y"].max() + 1)
+        w, h = encoders.sensor_size(rec)
         for k, e in enumerate(corner_windows(ev, w, h, n_windows)):
             steps = int(e["t"][-1]) // 100 + 2
-            x = events_to_raster(e, (2, 9, 9), dt, steps, t0=0)
+            x = to_input(e, (2, 9, 9), dt=dt, t0=0, n_steps=steps).values
             fl = float_spikes(net, x, dt)
             for tname, m in maps.items():
                 t0 = time.perf_counter()

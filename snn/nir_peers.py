@@ -570,7 +570,8 @@ def run_ours(net: Network, x, dt: float | None = None, method: str = "exact", en
     if engine == "clocked":
         with torch.no_grad():
             return ClockedEngine(net, dt=dt, method=method).run(torch.from_numpy(x)).numpy()
-    from .engines.event import EventEngine, make_spikes, spikes_to_raster
+    from .bridge import spikes_to_raster
+    from .engines.event import EventEngine, make_spikes
 
     out_src = [e.src for e in net.in_edges(net.outputs[0])]
     if len(out_src) != 1 or not isinstance(net.nodes[out_src[0]], Neuron):
@@ -591,7 +592,7 @@ def run_ours(net: Network, x, dt: float | None = None, method: str = "exact", en
         reps = flat[t_idx, i_idx]
         t_us = np.repeat(t_idx * int(round(dt_us)), reps)
         idx = np.repeat(i_idx, reps)
-        eng = EventEngine(net, mode=mode, dt=dt, method=method, record=[out_src[0]])
+        eng = EventEngine(net, mode=mode, dt=dt, method=method, record=[out_src[0]], t0=0)  # step k at k dt
         spikes = eng.run(make_spikes(t_us, idx), until_t=(T - 1) * dt_us)
         res.append(spikes_to_raster(spikes, eng, out_src[0], T, dt=dt))
     return np.stack(res, 1).astype(np.float32)

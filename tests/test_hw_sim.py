@@ -146,12 +146,12 @@ def _corner_crop(size=9, dt_us=200, window_us=100_000, seed=0):
 
 @pytest.mark.slow
 def test_spiking_corner_detector_maps_exactly():
-    from snn.engines.event import events_to_raster
+    from snn.bridge import to_input
     from tasks.corners.spiking import SpikingParams, build_network
     dt = 2e-4
     e = _corner_crop(dt_us=200)
     steps = int(e["t"][-1]) // 200 + 2
-    x = events_to_raster(e, (2, 9, 9), dt, steps, t0=0)
+    x = to_input(e, (2, 9, 9), dt=dt, t0=0, n_steps=steps).values
     net = build_network(9, 9, SpikingParams(dt=dt))
     fl = float_spikes(net, x, dt)
     assert fl[0]["corner"].sum() >= 1                     # the centre pixel is a corner in the float model

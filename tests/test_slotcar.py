@@ -283,7 +283,7 @@ def test_spiking_driver_is_plain_nir_and_localises_the_car_from_its_events():
                                                             "LIF", "LI"}
     back = snn.from_nir(g, dt=P.dt)
     assert set(back.nodes) >= {"where", "place", "wta", "readout", "drive"}
-    eng = EventEngine(drv.net, record=["place"])
+    eng = EventEngine(drv.net, record=["place"], t0=0)   # the env's clock starts at 0
     obs, info = env.reset(seed=4)
     spikes, truth = [], []
     for _ in range(700):
@@ -294,6 +294,6 @@ def test_spiking_driver_is_plain_nir_and_localises_the_car_from_its_events():
     s = np.concatenate(spikes)
     tt = np.array(truth)
     L = env.track.length_m
-    front = (np.interp(s["t"], tt[:, 0], tt[:, 1]) + 0.5 * env.car.length) / L * P.n_places
+    front = (np.interp(s["t"] * 1e-6, tt[:, 0], tt[:, 1]) + 0.5 * env.car.length) / L * P.n_places
     err = (s["index"] + 0.5 - front + P.n_places / 2) % P.n_places - P.n_places / 2
     assert len(s) > 300 and np.percentile(np.abs(err), 99) < 1.5      # places of 4.5 cm

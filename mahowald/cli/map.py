@@ -89,7 +89,7 @@ def input_raster(net, spec, duration_s, seed=0, origin=None, start=None):
     if len(shape) == 3 and shape[0] in (1, 2):
         import encoders
         from encoders import scenes
-        from snn.engines.event import events_to_raster
+        from snn.bridge import to_input
         name = spec or "shapes"
         if os.path.exists(name):
             rec = encoders.read(name)
@@ -101,8 +101,7 @@ def input_raster(net, spec, duration_s, seed=0, origin=None, start=None):
         ev = rec.events
         if not len(ev):
             raise CLIError(f"{name}: no events")
-        W = int(rec.width or ev["x"].max() + 1)
-        H = int(rec.height or ev["y"].max() + 1)
+        W, H = encoders.sensor_size(rec)
         h, w = shape[1], shape[2]
         if origin:
             try:
@@ -119,7 +118,7 @@ def input_raster(net, spec, duration_s, seed=0, origin=None, start=None):
         e["y"] -= y0
         # start where the window becomes busy, or at --start after the source's first event
         t0 = int(e["t"][0]) if start is None else int(ev["t"][0]) + int(round(start * 1e6))
-        r = events_to_raster(e, shape, dt, n_steps, t0=t0)
+        r = to_input(e, shape, dt=dt, t0=t0, n_steps=n_steps).values
         if shape[0] == 1:
             r = r.reshape(n_steps, *shape)
         return r, f"{name}: {int(sel.sum())} events in a {w}x{h} window at ({x0}, {y0}), {n_steps} steps of {dt:g} s"

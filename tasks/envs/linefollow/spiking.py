@@ -100,7 +100,7 @@ class SpikingLineFollower(Controller):
         from snn.engines.event import EventEngine
         self.params = params or SpikingLineParams()
         self.net = build_network(width, height, self.params)
-        self.engine = EventEngine(self.net)
+        self.engine = EventEngine(self.net, t0=0)   # at rest at the env's t = 0
 
     def reset(self, env, seed=None) -> None:
         self.engine.reset()

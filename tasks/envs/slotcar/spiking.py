@@ -152,7 +152,7 @@ class SpikingDriver(Controller):
         """New read-out weights (the network is rebuilt and recompiled)."""
         self.profile = profile.copy()
         self.net = build_network(self.track, self.profile, self.params, self.width, self.height, self.car_length_m)
-        self.engine = self._engine_cls(self.net)
+        self.engine = self._engine_cls(self.net, t0=0)   # at rest at the env's t = 0
 
     def segment_of(self, track_position_m: float) -> int:
         return int(track_position_m / self.track_length_m * self.n_segments) % self.n_segments
