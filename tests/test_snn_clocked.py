@@ -313,3 +313,25 @@ def test_stepwise_path_with_delays_keeps_state_across_chunks():
     eng = ClockedEngine(net, keep_state=True)
     torch.testing.assert_close(torch.cat([eng.run(x[:11]), eng.run(x[11:])]), whole)
     assert whole.sum() > 0
+
+
+@pytest.mark.parametrize("neuron", [snn.LIF(tau=5e-3), snn.CubaLIF(tau_syn=2e-3, tau_mem=5e-3)])
+def test_parallel_kernels_equal_the_serial_ones_on_a_large_population(neuron, monkeypatch):
+    # populations of >= PARALLEL_MIN neuron-steps run the prange variants (they once failed to compile)
+    import snn.engines.clocked_kernels as K
+    torch.manual_seed(0)
+    net = snn.Sequential(snn.Linear(8, 4096), neuron, input_shape=(8,), dt=DT)
+    x = (torch.rand(70, 1, 8) < 0.3).float() * 3
+    assert 70 * 4096 >= K.PARALLEL_MIN
+
+    def run():
+        eng = ClockedEngine(net)
+        out = eng.run(x)
+        out.sum().backward()
+        return out.detach(), eng.weights["n1_0"].grad.clone()
+    par = run()
+    monkeypatch.setattr(K, "PARALLEL_MIN", 1 << 40)
+    ser = run()
+    assert par[0].sum() > 100
+    torch.testing.assert_close(par[0], ser[0], rtol=0, atol=0)
+    torch.testing.assert_close(par[1], ser[1], rtol=1e-5, atol=1e-6)   # float sums over the batch x block split

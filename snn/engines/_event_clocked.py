@@ -10,8 +10,10 @@ into later populations' accumulators within the step, delayed ones and recurrent
 
 A population with one parameter row and a plain LIF/IF model is stepped by a branch-free loop over
 0-based slices that LLVM vectorises (a signed index ``off + j`` makes numba test for negative indices,
-which stops the vectorisation: 8 -> 2 ns per neuron and step), then its spikes are listed in a second
-pass. Resumable like the exact loop (``ctl`` slots of ``_event_exact``).
+which stops the vectorisation: 8 -> 2 ns per neuron and step on ``benchmarks/bench_event_engine.py``), then
+its spikes are listed in a second pass. It calls the model's own ``lif_step``; ``tests/test_snn_event_fast.py``
+checks it against the general path (``fast=False``) and ``tests/test_snn_parity.py`` against the
+``ClockedEngine``. Resumable like the exact loop (``ctl`` slots of ``_event_exact``).
 """
 from __future__ import annotations
 

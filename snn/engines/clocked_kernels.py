@@ -65,72 +65,85 @@ def lif_forward(q, c, v0, a0, ref0, a, b0, kc, g, th, vr, rho, beta,
                 reset_code, n_ref, spiking, adaptive, smooth, sg_code, sg_param, z, u, am, mask, v, ad, ref):
     """LIF / IF / LI / ALIF over ``T`` steps. Writes outputs ``z`` (spikes, or LI's membrane), saved
     ``u``, ``am`` (ALIF), ``mask`` (refractory) and the final state ``v``, ``ad``, ``ref``.
-    ``smooth``: the spike is the surrogate's primitive instead of the Heaviside (no refractoriness)."""
+    ``smooth``: the spike is the surrogate's primitive instead of the Heaviside (no refractoriness).
+
+    Each ``(batch, block)`` task is a call of ``_lif_forward_task`` (not inlined): numba's parfor pass,
+    asked to analyse the inlined step rules inside ``prange``, recursed without end (RecursionError in
+    ``get_parfor_reductions`` on populations large enough for the parallel variant)."""
+    N = a.shape[0]
+    nb = (N + BLOCK - 1) // BLOCK
+    for task in prange((q.shape[1] // N) * nb):
+        _lif_forward_task(task, q, c, v0, a0, ref0, a, b0, kc, g, th, vr, rho, beta, reset_code, n_ref,
+                          spiking, adaptive, smooth, sg_code, sg_param, z, u, am, mask, v, ad, ref)
+
+
+@njit(cache=True)
+def _lif_forward_task(task, q, c, v0, a0, ref0, a, b0, kc, g, th, vr, rho, beta,
+                      reset_code, n_ref, spiking, adaptive, smooth, sg_code, sg_param, z, u, am, mask, v, ad, ref):
+    """One ``(batch, block of neurons)`` task of ``lif_forward``."""
     T, M = q.shape
     N = a.shape[0]
-    B = M // N
     nb = (N + BLOCK - 1) // BLOCK
     one, zero = np.float32(1.0), np.float32(0.0)
     plain = spiking and not adaptive and n_ref == 0 and not smooth
-    for task in prange(B * nb):
-        bi = task // nb
-        n0 = (task % nb) * BLOCK
-        n1 = min(n0 + BLOCK, N)
-        m = n1 - n0
-        j0 = bi * N + n0
-        vv = v0[j0:j0 + m].copy()
-        aa, gg, tt, rr = a[n0:n1], g[n0:n1], th[n0:n1], vr[n0:n1]
-        cst = b0[n0:n1] + kc[n0:n1] * c[n0:n1]
-        dd = tt - rr
-        if plain:  # the common case, kept branch-free (``lif_step``) so that it vectorises
-            for k in range(T):
-                qk, zk, uk_ = q[k, j0:j0 + m], z[k, j0:j0 + m], u[k, j0:j0 + m]
-                for i in range(m):
-                    uk, s, vv[i] = lif_step(vv[i], qk[i], False, aa[i], cst[i], gg[i], tt[i], rr[i], reset_code)
-                    uk_[i] = uk
-                    zk[i] = one if s else zero
-            v[j0:j0 + m] = vv
-            ref[j0:j0 + m] = ref0[j0:j0 + m]
-            continue
-        rf = ref0[j0:j0 + m].copy()
-        adp = a0[j0:j0 + m].copy() if adaptive else np.zeros(m, np.float32)
+    bi = task // nb
+    n0 = (task % nb) * BLOCK
+    n1 = min(n0 + BLOCK, N)
+    m = n1 - n0
+    j0 = bi * N + n0
+    vv = v0[j0:j0 + m].copy()
+    aa, gg, tt, rr = a[n0:n1], g[n0:n1], th[n0:n1], vr[n0:n1]
+    cst = b0[n0:n1] + kc[n0:n1] * c[n0:n1]
+    dd = tt - rr
+    if plain:  # the common case, kept branch-free (``lif_step``) so that it vectorises
         for k in range(T):
+            qk, zk, uk_ = q[k, j0:j0 + m], z[k, j0:j0 + m], u[k, j0:j0 + m]
             for i in range(m):
-                n = n0 + i
-                j = j0 + i
-                masked, rf[i] = refractory_tick(rf[i], n_ref)
-                if n_ref > 0:
-                    mask[k, j] = 1 if masked else 0
-                if smooth:  # the smooth relaxation (training only): the spike is the surrogate's primitive
-                    uk = aa[i] * vv[i] + cst[i] + q[k, j] * gg[i]
-                    u[k, j] = uk
-                    theta = tt[i]
-                    if adaptive:
-                        adk = rho[n] * adp[i]
-                        am[k, j] = adk
-                        theta += beta[n] * adk
-                    zf = surrogate_primitive(uk - theta, sg_code, sg_param)
-                    z[k, j] = zf
-                    vv[i] = uk - zf * dd[i] if reset_code == 0 else uk * (one - zf) + zf * rr[i]
-                    if adaptive:
-                        adp[i] = adk + zf
-                    continue
-                if adaptive:
-                    uk, adk, s, vv[i], adp[i] = alif_step(vv[i], adp[i], q[k, j], masked, aa[i], cst[i], gg[i],
-                                                           tt[i], rr[i], rho[n], beta[n], reset_code)
-                    am[k, j] = adk
-                else:
-                    uk, s, vv[i] = lif_step(vv[i], q[k, j], masked, aa[i], cst[i], gg[i], tt[i], rr[i], reset_code)
-                u[k, j] = uk
-                if not spiking:
-                    z[k, j] = uk
-                    continue
-                z[k, j] = one if s else zero
-                rf[i] = refractory_after(rf[i], s, n_ref)
+                uk, s, vv[i] = lif_step(vv[i], qk[i], False, aa[i], cst[i], gg[i], tt[i], rr[i], reset_code)
+                uk_[i] = uk
+                zk[i] = one if s else zero
         v[j0:j0 + m] = vv
-        ref[j0:j0 + m] = rf
-        if adaptive:
-            ad[j0:j0 + m] = adp
+        ref[j0:j0 + m] = ref0[j0:j0 + m]
+        return
+    rf = ref0[j0:j0 + m].copy()
+    adp = a0[j0:j0 + m].copy() if adaptive else np.zeros(m, np.float32)
+    for k in range(T):
+        for i in range(m):
+            n = n0 + i
+            j = j0 + i
+            masked, rf[i] = refractory_tick(rf[i], n_ref)
+            if n_ref > 0:
+                mask[k, j] = 1 if masked else 0
+            if smooth:  # the smooth relaxation (training only): the spike is the surrogate's primitive
+                uk = aa[i] * vv[i] + cst[i] + q[k, j] * gg[i]
+                u[k, j] = uk
+                theta = tt[i]
+                if adaptive:
+                    adk = rho[n] * adp[i]
+                    am[k, j] = adk
+                    theta += beta[n] * adk
+                zf = surrogate_primitive(uk - theta, sg_code, sg_param)
+                z[k, j] = zf
+                vv[i] = uk - zf * dd[i] if reset_code == 0 else uk * (one - zf) + zf * rr[i]
+                if adaptive:
+                    adp[i] = adk + zf
+                continue
+            if adaptive:
+                uk, adk, s, vv[i], adp[i] = alif_step(vv[i], adp[i], q[k, j], masked, aa[i], cst[i], gg[i],
+                                                       tt[i], rr[i], rho[n], beta[n], reset_code)
+                am[k, j] = adk
+            else:
+                uk, s, vv[i] = lif_step(vv[i], q[k, j], masked, aa[i], cst[i], gg[i], tt[i], rr[i], reset_code)
+            u[k, j] = uk
+            if not spiking:
+                z[k, j] = uk
+                continue
+            z[k, j] = one if s else zero
+            rf[i] = refractory_after(rf[i], s, n_ref)
+    v[j0:j0 + m] = vv
+    ref[j0:j0 + m] = rf
+    if adaptive:
+        ad[j0:j0 + m] = adp
 
 
 def lif_backward(gz, gvT, gaT, u, am, mask, a, kc, g, th, vr, rho, beta,
@@ -206,32 +219,42 @@ def lif_backward(gz, gvT, gaT, u, am, mask, a, kc, g, th, vr, rho, beta,
 
 def cuba_forward(q, c, i0, v0, ref0, a_s, kc_i, a_m, kk, b0, kc_v, g, th, vr,
                  reset_code, n_ref, z, u, mask, cur, v, ref):
-    """CubaLIF over ``T`` steps (state: synaptic current ``cur`` after the step's input, membrane ``v``)."""
+    """CubaLIF over ``T`` steps (state: synaptic current ``cur`` after the step's input, membrane ``v``);
+    one ``_cuba_forward_task`` call per ``(batch, block)`` task (see ``lif_forward``)."""
+    N = a_s.shape[0]
+    nb = (N + BLOCK - 1) // BLOCK
+    for task in prange((q.shape[1] // N) * nb):
+        _cuba_forward_task(task, q, c, i0, v0, ref0, a_s, kc_i, a_m, kk, b0, kc_v, g, th, vr, reset_code, n_ref,
+                           z, u, mask, cur, v, ref)
+
+
+@njit(cache=True)
+def _cuba_forward_task(task, q, c, i0, v0, ref0, a_s, kc_i, a_m, kk, b0, kc_v, g, th, vr,
+                       reset_code, n_ref, z, u, mask, cur, v, ref):
+    """One ``(batch, block of neurons)`` task of ``cuba_forward``."""
     T, M = q.shape
     N = a_s.shape[0]
-    B = M // N
     nb = (N + BLOCK - 1) // BLOCK
-    for task in prange(B * nb):
-        bi = task // nb
-        n0 = (task % nb) * BLOCK
-        n1 = min(n0 + BLOCK, N)
-        base = bi * N
+    bi = task // nb
+    n0 = (task % nb) * BLOCK
+    n1 = min(n0 + BLOCK, N)
+    base = bi * N
+    for n in range(n0, n1):
+        j = base + n
+        v[j] = v0[j]
+        cur[j] = i0[j]
+        ref[j] = ref0[j]
+    for k in range(T):
         for n in range(n0, n1):
             j = base + n
-            v[j] = v0[j]
-            cur[j] = i0[j]
-            ref[j] = ref0[j]
-        for k in range(T):
-            for n in range(n0, n1):
-                j = base + n
-                masked, ref[j] = refractory_tick(ref[j], n_ref)
-                if n_ref > 0:
-                    mask[k, j] = masked
-                uk, s, cur[j], v[j] = cubalif_step(cur[j], v[j], q[k, j], masked, a_s[n], kc_i[n], a_m[n], kk[n],
-                                                   b0[n], kc_v[n], g[n], c[n], th[n], vr[n], reset_code)
-                u[k, j] = uk
-                z[k, j] = 1.0 if s else 0.0
-                ref[j] = refractory_after(ref[j], s, n_ref)
+            masked, ref[j] = refractory_tick(ref[j], n_ref)
+            if n_ref > 0:
+                mask[k, j] = masked
+            uk, s, cur[j], v[j] = cubalif_step(cur[j], v[j], q[k, j], masked, a_s[n], kc_i[n], a_m[n], kk[n],
+                                               b0[n], kc_v[n], g[n], c[n], th[n], vr[n], reset_code)
+            u[k, j] = uk
+            z[k, j] = 1.0 if s else 0.0
+            ref[j] = refractory_after(ref[j], s, n_ref)
 
 
 def cuba_backward(gz, giT, gvT, u, mask, a_s, kc_i, a_m, kk, kc_v, g, th,
