@@ -4,7 +4,7 @@ Adam loop with a tqdm progress bar, and evaluation.
     eng = snn.ClockedEngine(net, dt=1e-3)
     history = snn.train.fit(eng, train_batches, epochs=5, lr=2e-3, loss="count")
     snn.train.evaluate(eng, test_batches, loss="count")   # {"loss": ..., "accuracy": ...}
-    eng.write_back()                                       # trained weights into the network
+    snn.save(net, "trained.h5")                            # the network holds the trained weights
 
 A batch is ``(x, y)`` with ``x`` ``[T, B, *input_shape]`` (``time_first=False``: ``[B, T, ...]``, as a
 ``torch.utils.data.DataLoader`` yields) and ``y`` integer class labels ``[B]``.

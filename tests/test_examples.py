@@ -14,7 +14,13 @@ import pytest
 from conftest import data_file
 
 ROOT = Path(__file__).resolve().parents[1]
-EXAMPLES = {"train_nmnist.py": "nmnist/train_labels.txt"}   # script -> the shared data it needs
+EXAMPLES = {"train_nmnist.py": "nmnist/train_labels.txt",   # script -> the shared data it needs
+            "train_hw_classifier.py": "nmnist/train_labels.txt", "task_pictures.py": None}
+
+
+def _run(script, *args, cwd=None, timeout=900):
+    return subprocess.run([sys.executable, str(ROOT / "examples" / script), *args], capture_output=True,
+                          text=True, env=dict(os.environ), timeout=timeout, cwd=cwd)
 
 
 def test_every_example_is_listed():
@@ -51,3 +57,24 @@ def test_an_example_without_its_data_says_so(tmp_path):
                           "--data", str(tmp_path)], capture_output=True, text=True, env=dict(os.environ),
                          timeout=300)
     assert res.returncode == 2 and "no N-MNIST samples" in res.stderr
+
+
+def test_train_hw_classifier_tiny_saves_a_spiking_classifier(tmp_path):
+    labels = data_file(EXAMPLES["train_hw_classifier.py"])
+    out = tmp_path / "hw.h5"
+    res = _run("train_hw_classifier.py", "--tiny", "--data", str(labels.parent), "--out", str(out), cwd=tmp_path)
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert "test accuracy on 12 held-out samples" in res.stdout
+    import snn
+    net = snn.load(out)
+    assert [type(n).__name__ for n in net.nodes.values()][1:] == ["Conv2d", "LIF", "SumPool2d", "Flatten",
+                                                                 "Linear", "LIF", "Output"]
+
+
+def test_task_pictures_tiny_writes_both_frames(tmp_path):
+    res = _run("task_pictures.py", "--tiny", "--out", str(tmp_path), cwd=tmp_path)
+    assert res.returncode == 0, res.stderr[-3000:]
+    import cv2
+    for name in ("slotcar.png", "linefollow.png"):
+        img = cv2.imread(str(tmp_path / name))
+        assert img is not None and img.shape[0] > 50 and img.std() > 1, name
