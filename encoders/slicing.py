@@ -1,4 +1,7 @@
-"""Slicing helpers on event arrays and streams: time windows, spatial crop, polarity split, merge."""
+"""Slicing helpers on event arrays and streams: time windows, spatial crop, polarity split, merge; and the
+geometric and temporal maps of event arrays (flip, shift, downsample, time stretch) that the dataset
+transforms (``encoders.datasets.transforms``) call. Each returns a new array (inputs, which may be read-only
+memory maps, are never written); events pushed outside the sensor are dropped."""
 from __future__ import annotations
 
 from typing import Iterable, Iterator
@@ -83,4 +86,73 @@ def merge_streams(*streams: Iterable[np.ndarray]) -> Iterator[np.ndarray]:
             yield merged
 
 
-__all__ = ["time_window", "crop", "split_polarity", "merge", "merge_streams"]
+def _with_xy(ev: np.ndarray, x: np.ndarray, y: np.ndarray, keep: np.ndarray | None = None) -> np.ndarray:
+    """A copy of ``ev`` (rows ``keep``) with new coordinates ``x`` / ``y`` (int64, already in range)."""
+    out = ev[keep] if keep is not None else ev.copy()
+    out["x"] = x if keep is None else x[keep]
+    out["y"] = y if keep is None else y[keep]
+    return out
+
+
+def flip_lr(ev: np.ndarray, width: int) -> np.ndarray:
+    """Mirror left-right on a sensor ``width`` pixels wide: ``x -> width - 1 - x`` (events at ``x >= width``
+    are dropped)."""
+    x = ev["x"].astype(np.int64)
+    keep = x < width
+    return _with_xy(ev, width - 1 - x, ev["y"].astype(np.int64), None if keep.all() else keep)
+
+
+def flip_ud(ev: np.ndarray, height: int) -> np.ndarray:
+    """Mirror top-bottom on a sensor ``height`` pixels high: ``y -> height - 1 - y``."""
+    y = ev["y"].astype(np.int64)
+    keep = y < height
+    return _with_xy(ev, ev["x"].astype(np.int64), height - 1 - y, None if keep.all() else keep)
+
+
+def flip_polarity(ev: np.ndarray) -> np.ndarray:
+    """ON events become OFF and the other way round."""
+    out = ev.copy()
+    out["p"] = (ev["p"] == 0).astype(np.uint8)
+    return out
+
+
+def shift(ev: np.ndarray, dx: int, dy: int, width: int, height: int) -> np.ndarray:
+    """Translate by ``(dx, dy)`` pixels on a ``width`` x ``height`` sensor; events that leave it are dropped."""
+    x = ev["x"].astype(np.int64) + int(dx)
+    y = ev["y"].astype(np.int64) + int(dy)
+    keep = (x >= 0) & (x < width) & (y >= 0) & (y < height)
+    return _with_xy(ev, x, y, None if keep.all() else keep)
+
+
+def downsample(ev: np.ndarray, factor_x: int, factor_y: int | None = None) -> np.ndarray:
+    """Coarser pixels: ``x -> x // factor_x``, ``y -> y // factor_y`` (default: the same factor). Events of one
+    coarse pixel stay separate events (a count frame of the result sums them). The sensor becomes
+    ``ceil(width / factor_x)`` x ``ceil(height / factor_y)`` (``downsampled_size``)."""
+    fy = factor_x if factor_y is None else factor_y
+    if int(factor_x) < 1 or int(fy) < 1:
+        raise ValueError("downsampling factors must be >= 1")
+    return _with_xy(ev, ev["x"].astype(np.int64) // int(factor_x), ev["y"].astype(np.int64) // int(fy))
+
+
+def downsampled_size(width: int, height: int, factor_x: int, factor_y: int | None = None) -> tuple[int, int]:
+    """The sensor size after ``downsample``."""
+    fy = factor_x if factor_y is None else factor_y
+    return -(-int(width) // int(factor_x)), -(-int(height) // int(fy))
+
+
+def stretch_time(ev: np.ndarray, factor: float, origin: int | None = None) -> np.ndarray:
+    """Scale time about ``origin`` (us; default: the first event): ``t -> origin + round((t - origin) * factor)``.
+    Order is kept (``factor > 0``)."""
+    if not factor > 0:
+        raise ValueError("the time stretch factor must be positive")
+    out = ev.copy()
+    if not len(ev):
+        return out
+    t = ev["t"]
+    o = int(t[0]) if origin is None else int(origin)
+    out["t"] = o + np.rint((t - o) * float(factor)).astype(np.int64)
+    return out
+
+
+__all__ = ["time_window", "crop", "split_polarity", "merge", "merge_streams", "flip_lr", "flip_ud",
+           "flip_polarity", "shift", "downsample", "downsampled_size", "stretch_time"]
