@@ -1,5 +1,10 @@
-"""Minimal training helpers for the clocked engine: losses on spike counts or on an LI readout, an
-Adam loop with a tqdm progress bar, and evaluation.
+"""Training on the clocked engine.
+
+The trainer: ``Trainer`` / ``TrainConfig`` (``snn.trainer``: optimisers, schedules, clipping, mixed precision,
+early stopping, checkpoint and resume, metrics, logs, pictures, DDP) and the run-folder functions behind
+``snn train`` / ``snn evaluate`` / ``snn export``: ``train_run``, ``evaluate_run``, ``export_run``
+(``snn.runs``). Below them, the minimal helpers: losses on spike counts or on an LI readout, an Adam loop
+with a tqdm progress bar over ready-made batches, and evaluation.
 
     eng = snn.ClockedEngine(net, dt=1e-3)
     history = snn.train.fit(eng, train_batches, epochs=5, lr=2e-3, loss="count")
@@ -86,3 +91,10 @@ def evaluate(engine, batches: Iterable, loss="count", time_first: bool = True) -
         correct += (logits.argmax(1) == y).sum().item()
         seen += len(y)
     return {"loss": total / max(seen, 1), "accuracy": correct / max(seen, 1)}
+
+
+from .runs import evaluate_run, export_run, load_run, train_run  # noqa: E402
+from .trainer import TrainConfig, Trainer, amp_settings  # noqa: E402
+
+__all__ = ["fit", "evaluate", "count_logits", "readout_logits", "LOGITS", "Trainer", "TrainConfig", "amp_settings",
+           "train_run", "evaluate_run", "export_run", "load_run"]

@@ -271,7 +271,8 @@ class EventDataset:
 
     # --- whole-dataset operations --------------------------------------------------------------------
     def prepare(self, progress: bool = False) -> dict:
-        """Decode every sample once (filling the cache); returns ``{"samples", "skipped": [{path, reason}]}``.
+        """Decode every sample once (filling the cache); returns ``{"samples", "skipped": [{path, reason}],
+        "sensor_size": (largest width, largest height) of the usable samples}``.
         ``progress``: a tqdm bar (when tqdm is installed and the output is a terminal, or ``True``)."""
         it = range(len(self))
         if progress:
@@ -281,14 +282,18 @@ class EventDataset:
                           disable=None if progress == "auto" else False)
             except ImportError:
                 pass
-        bad = []
+        bad, w, h = [], 0, 0
         for i in it:
             try:
-                self.recording(i)
+                rec = self.recording(i)
             except (SampleError, EventIOError, OSError, ValueError) as e:
                 s = self._skip(self.samples[i], i, e)
                 bad.append({"path": s.path, "reason": s.reason, "index": i})
-        return {"samples": len(self), "skipped": bad}
+                continue
+            size = self.size_of(rec)
+            if size is not None:
+                w, h = max(w, size[0]), max(h, size[1])
+        return {"samples": len(self), "skipped": bad, "sensor_size": (w, h) if w else None}
 
     def subset(self, indices) -> "EventDataset":
         """A dataset of the samples at ``indices`` (same classes, transform, cache, seed; ids kept)."""

@@ -23,6 +23,7 @@ Event -> event: ``TimeCrop``, ``SpatialCrop``, ``Downsample``, ``Denoise``, ``Re
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -284,5 +285,40 @@ class ToVoxelGrid(Transform):
         return g[:, None]
 
 
+# --- specs: transforms as JSON-able dicts (for run folders) -----------------------------------------------
+def to_spec(t) -> dict | list:
+    """``{"name": class name, field: value, ...}`` of a transform (a list for a ``Compose`` or a list)."""
+    if isinstance(t, (list, tuple)):
+        return [to_spec(x) for x in t]
+    if isinstance(t, Compose):
+        return [to_spec(x) for x in t.transforms]
+    if not isinstance(t, Transform) or not dataclasses.is_dataclass(t):
+        raise TypeError(f"{type(t).__name__} is not a transform of encoders.datasets.transforms")
+    d = {"name": type(t).__name__}
+    for f in dataclasses.fields(t):
+        v = getattr(t, f.name)
+        d[f.name] = list(v) if isinstance(v, tuple) else v
+    return d
+
+
+def from_spec(spec):
+    """The transform (or, for a list, the list of transforms) that ``to_spec`` described."""
+    if isinstance(spec, (list, tuple)):
+        return [from_spec(s) for s in spec]
+    spec = dict(spec)
+    name = spec.pop("name", None)
+    cls = globals().get(name)
+    if not (isinstance(cls, type) and issubclass(cls, Transform)) or cls in (Transform, Compose):
+        raise ValueError(f"unknown transform {name!r} (one of {', '.join(n for n in __all__[2:-2])})")
+    for k, v in spec.items():
+        if isinstance(v, list):
+            spec[k] = tuple(v)
+    try:
+        return cls(**spec)
+    except TypeError as e:
+        raise ValueError(f"bad settings for {name}: {e}") from None
+
+
 __all__ = ["Transform", "Compose", "TimeCrop", "SpatialCrop", "Downsample", "Denoise", "Refractory", "FlipLR",
-           "RandomFlip", "RandomShift", "RandomDrop", "RandomTimeStretch", "ToFrame", "ToVoxelGrid"]
+           "RandomFlip", "RandomShift", "RandomDrop", "RandomTimeStretch", "ToFrame", "ToVoxelGrid", "to_spec",
+           "from_spec"]
