@@ -488,8 +488,13 @@ class Trainer:
         if c.restore_best and self.best["state"] is not None and self.best["epoch"] != self.epoch:
             self.engine.load_state_dict(self.best["state"])
         self._sync_network()
-        if self.rank == 0 and self.out is not None:
-            self._finish(time.perf_counter() - run_t0, time.process_time() - cpu_t0)
+        if self.out is not None:
+            eval_data = self.val_data if self.val_data is not None and len(self.val_data) else self.train_data
+            final = self.evaluate(eval_data, desc="final evaluation") if eval_data is not None and len(eval_data) \
+                else {}                                       # every process takes part (sums over processes)
+            if self.rank == 0:
+                self._finish(time.perf_counter() - run_t0, time.process_time() - cpu_t0, final,
+                             eval_data is self.val_data)
         return self.history
 
     def _early_stopping(self, row):
@@ -567,28 +572,23 @@ class Trainer:
             w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in row.items()})
         _atomic_write(self.out / "history.csv", s.getvalue().encode())
 
-    def _finish(self, wall: float, cpu: float):
+    def _finish(self, wall: float, cpu: float, final: dict, on_val: bool):
         from . import io as snn_io
         from . import report
         snn_io.save(self.net, self.out / "model.h5")
-        final = {}
         pictures = []
         try:
             pictures.append(report.plot_curves(self.history, self.out / "curves.png"))
-        except ImportError as e:
-            log.warning("no pictures: %s", e)
-        eval_data = self.val_data if self.val_data is not None and len(self.val_data) else self.train_data
-        if eval_data is not None and len(eval_data):
-            final = self.evaluate(eval_data, desc="final evaluation")
-            try:
+            if final:
+                eval_data = self.val_data if on_val else self.train_data
                 pictures.append(report.plot_confusion(np.array(final["confusion"]), self.classes,
                                                       self.out / "confusion.png",
-                                                      title=f"{'validation' if eval_data is self.val_data else 'training'}"
-                                                            f" set: {final['accuracy']:.1%} of {final['samples']}"))
+                                                      title=f"{'validation' if on_val else 'training'} set: "
+                                                            f"{final['accuracy']:.1%} of {final['samples']}"))
                 pictures.append(report.plot_raster(self.engine, eval_data, self.out / "raster.png",
                                                    classes=self.classes))
-            except ImportError as e:
-                log.warning("no pictures: %s", e)
+        except ImportError as e:
+            log.warning("no pictures: %s", e)
         info = {"config": self.cfg.to_dict(), "classes": self.classes, "epochs_run": self.epoch,
                 "stopped_early": self.stopped_early, "best_epoch": self.best["epoch"],
                 "best": self.best["value"], "final": final, "train_samples": len(self.train_data),
