@@ -32,10 +32,11 @@ and ends with the same weights as a run that was never interrupted (tested).
 
 **Early stopping.** With ``patience`` set and a validation set, training stops after ``patience`` epochs
 without an improvement of ``monitor`` (``val_loss`` or ``val_accuracy``) by more than ``min_delta``;
-``restore_best`` (default) puts the best epoch's weights back.
+``restore_best`` (default) then puts the best epoch's weights back. Without ``patience`` the last epoch's
+weights are kept (the validation set only measures).
 
-**After ``fit``** the network object holds the weights that were trained (the best epoch's with
-``restore_best``): ``snn.save(net, ...)`` saves them; the run folder gets ``model.h5`` too.
+**After ``fit``** the network object holds the weights that were trained (with early stopping and
+``restore_best``, the best epoch's): ``snn.save(net, ...)`` saves them; the run folder gets ``model.h5`` too.
 
 **Output** (rank 0): a tqdm bar per epoch (when attached to a terminal, or ``progress=True``);
 ``history.csv`` / ``history.json`` (per epoch: loss and accuracy on both sets, learning rate, spike rate per
@@ -485,7 +486,8 @@ class Trainer:
                                                                   if isinstance(v, float) and "/" not in k))
                 self._write_logs()
                 self._save_checkpoint()
-        if c.restore_best and self.best["state"] is not None and self.best["epoch"] != self.epoch:
+        if c.patience is not None and c.restore_best and self.best["state"] is not None \
+                and self.best["epoch"] != self.epoch:
             self.engine.load_state_dict(self.best["state"])
         self._sync_network()
         if self.out is not None:
@@ -518,8 +520,10 @@ class Trainer:
                              row["epoch"], key, c.patience, self.best["value"], self.best["epoch"])
 
     def _sync_network(self):
-        """The network's layers get the engine's (trained) weights."""
-        self.engine.write_back()
+        """The network's layers get the engine's (trained) weights (an engine that shares the network's
+        arrays has nothing to copy)."""
+        if hasattr(self.engine, "write_back"):
+            self.engine.write_back()
 
     # --- files ---------------------------------------------------------------------------------------
     def _checkpoint_state(self) -> dict:

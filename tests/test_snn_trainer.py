@@ -9,6 +9,7 @@ import pytest
 import torch
 
 import snn
+from encoders.datasets import pad_collate
 from encoders.datasets import transforms as T
 from snn.metrics import Activity
 from snn.trainer import TrainConfig, Trainer, amp_settings, count_logits, readout_logits
@@ -51,8 +52,9 @@ def test_fit_learns_and_writes_the_run_folder(data, tmp_path):
     # the network holds the trained weights, and saving it saves them
     after = weights(net)
     assert any(not np.array_equal(before[k], after[k]) for k in before)
-    eng_w = {n: tr.engine.weights[tr.engine._keys[n]].detach().numpy() for n in after}
-    assert all(np.array_equal(after[k], eng_w[k]) for k in after)
+    x = pad_collate([val[i] for i in range(6)]).x
+    with torch.no_grad():
+        assert torch.equal(snn.ClockedEngine(net).run(x), tr.engine.run(x))     # a fresh engine on the net agrees
     for path in (tmp_path / "saved.h5", run / "model.h5"):
         if path.name == "saved.h5":
             snn.save(net, path)
