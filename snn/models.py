@@ -39,7 +39,7 @@ def _pooled(n: int, k: int) -> int:
     return (n - k) // k + 1
 
 
-def nmnist(input_shape=(2, 34, 34), n_classes: int = 10, channels=(32, 64), dt: float = 0.03,
+def nmnist(input_shape=(2, 34, 34), n_classes: int = 10, channels=(16, 32), dt: float = 0.03,
            tau: float = 0.05, seed: int | None = 0) -> Network:
     """Convolutional SNN for N-MNIST-sized input (``(2, 34, 34)``: OFF/ON counts per step)."""
     c, h, w = input_shape

@@ -58,6 +58,9 @@ def train_run(data, out, dataset: str = "list", model: str = "nmnist", split: st
     ``{"run", "epochs", "history", "final", "skipped", "wall_seconds"}``."""
     out = Path(out)
     rank, _ = distributed_context()
+    if not resume and (out / "checkpoint.pt").exists():
+        raise ValueError(f"{out} already holds a training run (checkpoint.pt): continue it with resume "
+                         "(snn train --resume) or choose another folder")
     saved = _read_config(out) if resume else None
     if saved is not None:
         dataset, model, split = saved["dataset"], saved["model"], saved.get("split")

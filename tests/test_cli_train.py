@@ -77,6 +77,8 @@ def test_resume_continues_the_run(run, tmp_path, capsys):
     assert rc == 2 and "other settings" in capsys.readouterr().err
     rc = main(["train", "--data", str(data), "--out", str(copy), "--resume", "--no-progress", "--json"])
     assert rc == 0 and json.loads(capsys.readouterr().out)["epochs"] == 4
+    rc = main(["train", "--data", str(data), "--dataset", "folder", "--out", str(copy), "--no-progress"])
+    assert rc == 2 and "already holds a training run" in capsys.readouterr().err
 
 
 def test_errors_are_one_line(tmp_path, capsys):

@@ -343,3 +343,17 @@ def test_dataloader_with_workers_pads_and_reports_skips(tmp_path):
 def test_datasets_import_no_torch():
     code = "import encoders.datasets, sys; assert 'torch' not in sys.modules, 'torch imported'"
     subprocess.run([sys.executable, "-c", code], check=True, env=dict(os.environ))
+
+
+@pytest.mark.peers
+def test_nmnist_samples_equal_tonics_reader(tmp_path):
+    tonic_io = pytest.importorskip("tonic.io")
+    root, picked = nmnist_tree(tmp_path, per_class=1)
+    ds = datasets.nmnist(root, cache=tmp_path / "cache")
+    dtype = np.dtype([("x", int), ("y", int), ("t", int), ("p", int)])
+    for i in range(len(ds)):
+        ev, label = ds[i]
+        theirs = tonic_io.read_mnist_file(str(picked[i][0]), dtype=dtype)
+        assert len(ev) == len(theirs) and label == picked[i][1]
+        for f in "xytp":
+            assert np.array_equal(ev[f].astype(np.int64), theirs[f]), f
