@@ -482,8 +482,7 @@ class Trainer:
             self.epoch += 1
             self._early_stopping(row)
             if self.rank == 0:
-                log.info("epoch %d: %s", row["epoch"], ", ".join(f"{k} {v:.4g}" for k, v in row.items()
-                                                                  if isinstance(v, float) and "/" not in k))
+                log.info("%s", _epoch_line(row, c.epochs))
                 self._write_logs()
                 self._save_checkpoint()
         if c.patience is not None and c.restore_best and self.best["state"] is not None \
@@ -609,6 +608,18 @@ class Trainer:
             for name in ("snn.train", "encoders.datasets"):
                 logging.getLogger(name).removeHandler(self._logfile)
             self._logfile.close()
+
+
+def _epoch_line(row: dict, epochs: int) -> str:
+    """``epoch 3/20: train loss 0.5213 acc 81.2% | val loss 0.4120 acc 86.9% | 8.3e+06 synops/sample | 12.3 s``"""
+    parts = [f"epoch {row['epoch']}/{epochs}: train loss {row['train_loss']:.4f} acc {row['train_accuracy']:.1%}"]
+    if "val_loss" in row:
+        parts.append(f"val loss {row['val_loss']:.4f} acc {row['val_accuracy']:.1%}")
+    if "synops_per_sample" in row:
+        parts.append(f"{row['synops_per_sample']:.3g} synops/sample")
+    parts.append(f"lr {row['lr']:.3g}, {row['seconds']:.1f} s ({row['train_samples_per_s']:.1f} samples/s)"
+                 + (f", {row['skipped']} skipped" if row.get("skipped") else ""))
+    return " | ".join(parts)
 
 
 def _loadavg():

@@ -81,6 +81,13 @@ def test_list_file_eval_layout_and_errors(tmp_path):
     # the list file itself, paths with extensions and commas
     (d / "other.csv").write_text("# sample, class\n" + "\n".join(f"{n}.bin,{c}" for n, c in zip(ids[:3], digits[:3])))
     assert np.array_equal(datasets.file_list(d / "other.csv").labels, digits[:3])
+    # numbers match zero-padded file names
+    z = tmp_path / "padded"
+    z.mkdir()
+    for n in ids[:3]:
+        os.symlink(data_file(f"nmnist/train/{n}.bin"), z / f"{n:05d}.bin")
+    (z / "labels.txt").write_text("#sample #class\n" + "".join(f"{n} {c}\n" for n, c in zip(ids[:3], digits[:3])))
+    assert [os.path.basename(s.path) for s in datasets.file_list(z).samples] == [f"{n:05d}.bin" for n in ids[:3]]
     # errors name what was expected
     (d / "bad.txt").write_text("1 5\n99999 3\n")
     with pytest.raises(datasets.DatasetError, match="line 2: no file for sample '99999'"):

@@ -266,11 +266,14 @@ def _parse_list(path: Path) -> list[tuple[str, str, int]]:
 
 
 def _stem_index(folder: Path, exts: set[str]) -> dict[str, list[Path]]:
+    """Files of ``folder`` by stem; numeric stems also by their number (``00042`` -> ``42``)."""
     idx: dict[str, list[Path]] = {}
     if folder.is_dir():
         for p in folder.iterdir():
             if p.is_file() and p.suffix.lower() in exts:
                 idx.setdefault(p.stem, []).append(p)
+                if p.stem.isdigit() and str(int(p.stem)) != p.stem:
+                    idx.setdefault(str(int(p.stem)), []).append(p)
     return idx
 
 
@@ -281,8 +284,9 @@ def file_list(root, list_file=None, split: str | None = None, classes=None, exte
 
     ``root`` is the list file or the folder holding it (``find_list_file``: ``labels.txt``, else
     ``<split>_labels.txt``, else the only ``*labels*`` file). A sample names a file relative to the list's
-    folder (``train/1.bin``), or just a file name or stem (``1.bin``, ``1``) found in the list's folder or
-    in the folder named like the list's prefix (``train_labels.txt`` -> ``train/``). So both
+    folder (``train/1.bin``), or just a file name or stem (``1.bin``, ``1``; a number also matches a
+    zero-padded name, ``1`` -> ``00001.bin``) found in the list's folder or in the folder named like the
+    list's prefix (``train_labels.txt`` -> ``train/``). So both
     ``DIR/labels.txt`` + ``DIR/<n>.bin`` and ``DIR/train_labels.txt`` + ``DIR/train/<n>.bin`` (the layout of
     ``../shared/data/nmnist``) work.
 
@@ -326,7 +330,9 @@ def _resolve(sample: str, dirs, index):
         if p.is_file():
             return p
     stem = Path(sample).stem if Path(sample).suffix else sample
-    hits = [p for d in dirs for p in index[d].get(stem, [])]
+    if stem.isdigit():
+        stem = str(int(stem))
+    hits = list(dict.fromkeys(p for d in dirs for p in index[d].get(stem, [])))
     if len(hits) == 1:
         return hits[0]
     if len(hits) > 1:

@@ -105,9 +105,18 @@ def cmd_train(args):
                 "patience": args.patience, "loss": args.loss, "seed": args.seed, "device": args.device,
                 "amp": args.amp, "workers": args.workers, "threads": args.threads}
     progress = False if args.no_progress else None
-    res = _wrap(train_run, args.data, args.out, dataset=args.dataset, model=args.model, split=args.split,
-                resume=args.resume, cache=_cache(args), progress=progress, augment=not args.no_augment,
-                val_fraction=args.val_fraction, dt=args.dt, n_steps=args.steps, **settings)
+    import logging
+    lines = logging.StreamHandler(sys.stderr)          # one line per epoch, also without a terminal
+    lines.setFormatter(logging.Formatter("%(message)s"))
+    logger = logging.getLogger("snn.train")
+    logger.addHandler(lines)
+    logger.setLevel(logging.INFO)
+    try:
+        res = _wrap(train_run, args.data, args.out, dataset=args.dataset, model=args.model, split=args.split,
+                    resume=args.resume, cache=_cache(args), progress=progress, augment=not args.no_augment,
+                    val_fraction=args.val_fraction, dt=args.dt, n_steps=args.steps, **settings)
+    finally:
+        logger.removeHandler(lines)
     import torch.distributed as dist
     if dist.is_available() and dist.is_initialized() and dist.get_rank() != 0:
         return 0
