@@ -8,8 +8,8 @@ Prints one JSON object per line.
    seeded stratified 20 % that it never trains on);
 2. the held-out samples are laid out as a folder of ``N.bin`` files with a ``labels.txt`` (``#sample #class``),
    the layout of the official test samples the independent check uses;
-3. ``snn evaluate RUN --data DIR --json`` (clocked engine), ``--engine event`` (continuous time) and
-   ``--engine event --event-mode clocked`` (the training grid).
+3. ``snn evaluate RUN --data DIR --json`` (clocked engine), ``--engine event`` (the event engine on the
+   training grid, the default) and ``--engine event --event-mode exact`` (continuous time).
 
 Wall time and the CPU time of each command (``RUSAGE_CHILDREN``) are printed with the load average before
 and after, because the development machine is shared: on a loaded machine the CPU time is the figure that
@@ -88,8 +88,8 @@ def main():
     (heldout / "labels.txt").write_text("\n".join(lines) + "\n")
 
     results = {}
-    for label, extra in (("clocked", []), ("event_exact", ["--engine", "event"]),
-                         ("event_grid", ["--engine", "event", "--event-mode", "clocked"])):
+    for label, extra in (("clocked", []), ("event_grid", ["--engine", "event"]),
+                         ("event_exact", ["--engine", "event", "--event-mode", "exact"])):
         lim = ["--limit", str(args.event_limit)] if args.event_limit else []   # the same samples for all three
         stdout, cost = run(snn_cmd + ["evaluate", str(out), "--data", str(heldout), "--json", "--no-progress"]
                            + cache + extra + lim)
@@ -100,6 +100,7 @@ def main():
     print(json.dumps({"name": "nmnist/summary", "heldout_samples": results["clocked"]["samples"],
                       "clocked_accuracy": c, "event_exact_accuracy": results["event_exact"]["accuracy"],
                       "event_grid_accuracy": results["event_grid"]["accuracy"],
+                      "event_grid_minus_clocked_points": round(100 * (results["event_grid"]["accuracy"] - c), 2),
                       "event_exact_minus_clocked_points": round(100 * (results["event_exact"]["accuracy"] - c), 2),
                       "run": str(out)}))
     if args.out is None:

@@ -14,8 +14,8 @@ order each epoch, without augmentation.
 - ``snntorch_tonic``: tonic's ``NMNIST`` way of reading samples (``tonic.io.read_mnist_file`` per access)
   -> ``tonic.transforms.ToFrame(time_window=30 ms)`` (frames padded/cut to 10) -> the same layers in torch
   with ``snntorch.Leaky`` neurons stepped one time step at a time (snnTorch's documented training loop).
-- ``snntorch_tonic_cached``: the same, with the events read once into memory (tonic's ToFrame and the
-  snnTorch loop still run every epoch), to separate file reading from the rest.
+- ``snntorch_tonic_cached`` (``--peer-cached``): the same, with the events read once into memory (tonic's
+  ToFrame and the snnTorch loop still run every epoch), to separate file reading from the rest.
 - ``*_model``: forward + backward + Adam on ready-made frame tensors only (no data pipeline).
 
 Figures: samples/s per epoch (wall), median over ``repeats`` epochs after a warm-up epoch each, and samples
@@ -174,6 +174,7 @@ def main():
     ap.add_argument("--samples", type=int, default=800)
     ap.add_argument("--cache", default=None, help="decode cache folder (default: a temporary one)")
     ap.add_argument("--skip-model", action="store_true", help="only the end-to-end comparison")
+    ap.add_argument("--peer-cached", action="store_true", help="also the peer with its events read into memory")
     args = ap.parse_args()
     import tempfile
     cache = args.cache or tempfile.mkdtemp(prefix="bench-train-cache-")
@@ -188,7 +189,9 @@ def main():
         import snntorch  # noqa: F401
         import tonic  # noqa: F401
         jobs["snntorch_tonic"] = peer(TonicNMNIST([s.path for s in train.samples], train.labels, cached=False))
-        jobs["snntorch_tonic_cached"] = peer(TonicNMNIST([s.path for s in train.samples], train.labels, cached=True))
+        if args.peer_cached:
+            jobs["snntorch_tonic_cached"] = peer(TonicNMNIST([s.path for s in train.samples], train.labels,
+                                                             cached=True))
         have_peer = True
     except ImportError as e:
         print(json.dumps({"note": f"peer not installed: {e}"}))

@@ -6,12 +6,12 @@ as they are (no binning by us), bin by bin of the training grid, and the class i
 readout is read: the ``LI`` readout's membrane sampled once per grid step and averaged (``"readout"``), or
 the output population's spike count (``"count"``).
 
+- ``mode="clocked"`` (default): the engine's own grid ``t_start + k dt`` (the same spikes as the
+  ``ClockedEngine``, bit for bit), still fed one event at a time.
 - ``mode="exact"``: continuous time; each input event arrives at its own microsecond. The readout is
   sampled at the end of each grid step, ``t_start + (k + 1) dt - 1 us``. This differs from the clocked
   engine, which delivers a step's events together at its start: within a step, earlier events have decayed
   by the time later ones arrive, so hidden neurons can fire a little differently.
-- ``mode="clocked"``: the engine's own grid ``t_start + k dt`` (the same spikes as the ``ClockedEngine``, bit
-  for bit), still fed one event at a time.
 
 Both return ``{"accuracy", "loss", "samples", "skipped", "seconds", "engine", "predictions", "labels",
 "synaptic_events_per_sample", ...}``.
@@ -87,7 +87,7 @@ def evaluate_clocked(net, data, batch_size: int = 64, loss: str = "readout", dev
     return _summary(lg, labels, skipped, time.perf_counter() - t0, "clocked")
 
 
-def evaluate_events(net, data, dt: float, n_steps: int, t_start: int = 0, mode: str = "exact",
+def evaluate_events(net, data, dt: float, n_steps: int, t_start: int = 0, mode: str = "clocked",
                     loss: str = "readout", progress=None) -> dict:
     """Accuracy of ``net`` on ``data`` (items ``(events, label)``: the event record) with the ``EventEngine``;
     the input grid is ``n_steps`` steps of ``dt`` seconds from ``t_start`` us (events outside it are not

@@ -141,7 +141,7 @@ def load_run(run):
 
 
 def evaluate_run(run, data, dataset: str | None = None, split: str | None = None, engine: str = "clocked",
-                 mode: str = "exact", batch_size: int = 64, cache=True, progress=None, limit: int | None = None) -> dict:
+                 mode: str = "clocked", batch_size: int = 64, cache=True, progress=None, limit: int | None = None) -> dict:
     """Accuracy of the run's network on the samples in ``data``: ``{"accuracy", "loss", "samples", "skipped",
     "engine", "seconds", ...}``. ``dataset``: the loader (default: the run's); ``engine``: ``"clocked"`` or
     ``"event"`` (``mode`` ``"exact"`` or ``"clocked"``, see ``snn.evaluation``)."""
@@ -177,7 +177,7 @@ class _InsideSensor(T.Transform):
 
     def __call__(self, events, size=None, rng=None):
         if len(events) and (int(events["x"].max()) >= self.width or int(events["y"].max()) >= self.height):
-            raise ValueError(f"events outside the network's {self.width}x{self.height} input")
+            raise datasets.SampleError(f"events outside the network's {self.width}x{self.height} input")
         return events
 
 

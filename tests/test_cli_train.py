@@ -45,12 +45,12 @@ def test_evaluate_json_keys_and_engines(run, capsys):
     assert list(clocked) == ["accuracy", "loss", "samples", "skipped", "engine", "seconds"]
     assert clocked["samples"] == 36 and clocked["skipped"] == 0 and clocked["engine"] == "clocked"
     assert clocked["accuracy"] >= 0.8
-    assert main(["evaluate", str(out), "--data", str(data), "--engine", "event", "--event-mode", "clocked",
-                 "--json", "--no-progress"]) == 0
-    grid = json.loads(capsys.readouterr().out)
+    assert main(["evaluate", str(out), "--data", str(data), "--engine", "event", "--json", "--no-progress"]) == 0
+    grid = json.loads(capsys.readouterr().out)                 # the default: the event engine on the grid
     assert grid["engine"] == "event" and grid["samples"] == 36
     assert grid["accuracy"] == clocked["accuracy"] and abs(grid["loss"] - clocked["loss"]) < 1e-4
-    assert main(["evaluate", str(out), "--data", str(data), "--engine", "event", "--json", "--no-progress"]) == 0
+    assert main(["evaluate", str(out), "--data", str(data), "--engine", "event", "--event-mode", "exact", "--json",
+                 "--no-progress"]) == 0
     exact = json.loads(capsys.readouterr().out)
     assert exact["samples"] == 36 and abs(exact["accuracy"] - clocked["accuracy"]) <= 0.1
     assert main(["evaluate", str(out), "--data", str(data), "--limit", "5", "--no-progress"]) == 0

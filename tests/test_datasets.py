@@ -364,3 +364,18 @@ def test_nmnist_samples_equal_tonics_reader(tmp_path):
         assert len(ev) == len(theirs) and label == picked[i][1]
         for f in "xytp":
             assert np.array_equal(ev[f].astype(np.int64), theirs[f]), f
+
+
+def test_transform_errors_skip_bad_data_and_raise_mistakes(tmp_path):
+    d, digits = corrupt_list(tmp_path)
+    small = datasets.file_list(d, transform=T.ToFrame(dt_us=100_000, t_start=0, sensor_size=(20, 20)))
+    out = [small[i] for i in range(len(small))]
+    bad = [o for o in out if isinstance(o, datasets.Skipped)]
+    assert len(bad) == len(out)                               # every N-MNIST digit spills out of 20x20
+    assert "events outside the 20x20 frame" in bad[0].reason
+
+    def buggy(ev):
+        raise ValueError("a bug in the pipeline")
+
+    with pytest.raises(ValueError, match="a bug in the pipeline"):   # not data: raised, not skipped
+        datasets.file_list(d, transform=buggy)[0]

@@ -7,10 +7,12 @@ transform made of it) that also carries ``.recording``, the sample's ``encoders.
 camera, what the reader skipped, the source path; its ``events`` are the decoded events before the
 transform) and ``.index``.
 
-A sample that cannot be decoded or transformed (a corrupt file, events outside the dataset's sensor, no
-events at all) is not an exception: ``ds[i]`` returns a ``Skipped(path, reason, index)`` record instead, the
+A sample that cannot be decoded or transformed (a corrupt file, events outside the dataset's sensor or
+outside the frame a ``ToFrame`` makes, no events at all) is not an exception: ``ds[i]`` returns a ``Skipped(path, reason, index)`` record instead, the
 dataset counts it (``ds.skipped``), logs one warning (logger ``encoders.datasets``), and ``pad_collate``
 drops it from the batch and lists it in ``Batch.skipped``, so an epoch goes on with every other sample.
+(A transform signals bad data with ``SampleError``; any other error of a transform, such as a missing sensor
+size, is a mistake in the pipeline and is raised.)
 
 Random transforms get a ``numpy.random.Generator`` made from ``(seed, epoch, sample id)``
 (``np.random.default_rng([seed, epoch, id])``): the same sample gets the same augmentation in every run,
@@ -167,8 +169,8 @@ class EventDataset:
         ref = self.samples[i]
         try:
             rec = self.recording(i)
-            data = self._apply(rec, i)
-        except (SampleError, EventIOError, OSError, ValueError) as e:
+            data = self._apply(rec, i)      # a transform raises SampleError for bad data; other errors are bugs
+        except (SampleError, EventIOError, OSError) as e:
             return self._skip(ref, i, e)
         return Sample(data, ref.label, rec, i)
 
@@ -209,7 +211,10 @@ class EventDataset:
         key = self.cache.key(ref.path, cls, ref.segment, self.reader_options) if self.cache else None
         rec = self.cache.load(key) if key else None
         if rec is None:
-            rec = self._decode(ref, cls)
+            try:
+                rec = self._decode(ref, cls)
+            except ValueError as e:                  # what a reader refuses that is not an EventIOError
+                raise SampleError(str(e)) from e
             if key:
                 self.cache.store(key, rec)
         self._check(rec)
@@ -286,7 +291,7 @@ class EventDataset:
         for i in it:
             try:
                 rec = self.recording(i)
-            except (SampleError, EventIOError, OSError, ValueError) as e:
+            except (SampleError, EventIOError, OSError) as e:
                 s = self._skip(self.samples[i], i, e)
                 bad.append({"path": s.path, "reason": s.reason, "index": i})
                 continue

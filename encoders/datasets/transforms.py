@@ -2,7 +2,8 @@
 one function of ``encoders.slicing`` / ``encoders.filters`` / ``encoders.representations`` (no second
 binning or denoising implementation lives here).
 
-Every transform is called as ``t(events, size=None, rng=None)``:
+Every transform is called as ``t(events, size=None, rng=None)``; bad data (events outside the frame a
+``ToFrame`` makes) raises ``encoders.datasets.SampleError``, which makes the dataset skip the sample:
 
 - ``size`` is the ``(width, height)`` of the sensor the events come from (the dataset passes its own, or
   the file's); a transform that needs it takes its ``sensor_size`` field first, then ``size``;
@@ -31,6 +32,7 @@ import numpy as np
 
 from .. import filters, slicing
 from ..representations import voxel_grid, windows
+from .base import SampleError
 
 
 def _need_size(t, size):
@@ -38,6 +40,13 @@ def _need_size(t, size):
     if s is None:
         raise ValueError(f"{type(t).__name__} needs the sensor size (give sensor_size=(width, height))")
     return int(s[0]), int(s[1])
+
+
+def _inside(t, events, w, h):
+    """``SampleError`` (the sample is skipped) when events lie outside the ``w`` x ``h`` frame."""
+    if len(events) and (int(events["x"].max()) >= w or int(events["y"].max()) >= h):
+        n = int(np.count_nonzero((events["x"] >= w) | (events["y"] >= h)))
+        raise SampleError(f"{type(t).__name__}: {n} of {len(events)} events outside the {w}x{h} frame")
 
 
 def _need_rng(t, rng):
@@ -258,6 +267,7 @@ class ToFrame(Transform):
 
     def __call__(self, events, size=None, rng=None):
         w, h = _need_size(self, size)
+        _inside(self, events, w, h)
         n = self.n_steps if self.n_steps is not None else self.n_bins
         if not len(events):
             return np.zeros((n or 1, 2, h, w), np.float32)
@@ -279,6 +289,7 @@ class ToVoxelGrid(Transform):
 
     def __call__(self, events, size=None, rng=None):
         w, h = _need_size(self, size)
+        _inside(self, events, w, h)
         g = voxel_grid(events, w, h, self.n_bins, self.polarity, self.t_start, self.t_end)
         if self.polarity == "split":
             return np.ascontiguousarray(g.reshape(2, self.n_bins, h, w).transpose(1, 0, 2, 3))

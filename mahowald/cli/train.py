@@ -61,8 +61,9 @@ def register(sub):
     p.add_argument("--dataset", choices=KINDS, default=None, help="layout of DIR (default: the run's)")
     p.add_argument("--split", default=None, help="part of the dataset (default: test for nmnist/ncars/gesture)")
     p.add_argument("--engine", choices=("clocked", "event"), default="clocked")
-    p.add_argument("--event-mode", choices=("exact", "clocked"), default="exact",
-                   help="event engine: continuous time (exact, default) or the training grid (clocked)")
+    p.add_argument("--event-mode", choices=("clocked", "exact"), default="clocked",
+                   help="event engine on the training grid (clocked, default: the clocked engine's spikes "
+                        "exactly) or in continuous time (exact)")
     p.add_argument("--batch-size", type=int, default=64)
     p.add_argument("--limit", type=int, default=None, help="only the first N samples")
     _cache_args(p)
