@@ -35,7 +35,9 @@ TIME_WRAP_US = 1 << 34
 HALF_HIGH = 1 << 27
 MAX_HIGH_STEP = HALF_HIGH - 1
 
-_THIGH, _LOOPS, _HAVE_TIME = range(3)
+# decoder state (int64); _BACK counts decoded times earlier than the one before them, _TMAX holds that one
+_THIGH, _LOOPS, _HAVE_TIME, _TMAX, _BACK = range(5)
+_STATE_LEN = 6
 SKIP_REASONS = ("evt2_others", "evt2_continued", "evt2_reserved", "evt2_before_time", "evt2_out_of_bounds")
 
 
@@ -49,6 +51,8 @@ def _decode21_kernel(words, start, hi_first, out, trig_t, trig_id, trig_v, state
     thigh = state[_THIGH]
     loops = state[_LOOPS]
     have = state[_HAVE_TIME]
+    tmax = state[_TMAX]
+    back = state[_BACK]
     ne = 0
     nt = 0
     i = start
@@ -81,6 +85,8 @@ def _decode21_kernel(words, start, hi_first, out, trig_t, trig_id, trig_v, state
                             r.y = y
                             r.p = typ
                             ne += 1
+                            back += t < tmax
+                            tmax = max(tmax, t)
                     mask >>= 1
                     x += 1
         elif typ == 0x8:
@@ -107,6 +113,8 @@ def _decode21_kernel(words, start, hi_first, out, trig_t, trig_id, trig_v, state
     state[_THIGH] = thigh
     state[_LOOPS] = loops
     state[_HAVE_TIME] = have
+    state[_TMAX] = tmax
+    state[_BACK] = back
     return ne, nt, i
 
 
@@ -127,6 +135,8 @@ def _decode20_kernel(words, start, out, trig_t, trig_id, trig_v, state, counts, 
     loops = state[_LOOPS]
     have = state[_HAVE_TIME]
     tbase = (loops << 34) | (thigh << 6)
+    tprev = state[_TMAX]
+    sign = 0
     mx = max_x if have != 0 else -1
     rejected = 0   # CD events failing the bounds test: before time while have == 0, out of bounds after
     ne = 0
@@ -149,6 +159,14 @@ def _decode20_kernel(words, start, out, trig_t, trig_id, trig_v, state, counts, 
             r.p = w >> 28
             i += 1
             ne += (x <= mx) & (y <= max_y)
+        if i > i0:
+            # the time-order check, fused into the decode: the run's words, still in L1, compared pairwise
+            # (a vectorised pass, cheaper than a test in the loop above); kept or not, a dropped word can only
+            # cause a needless check. sign turns negative once a time goes back.
+            sign |= (tbase | ((np.int64(words[np.uint64(i0)]) >> 22) & 0x3F)) - tprev
+            for q in range(i0 + 1, i):
+                sign |= ((np.int64(words[np.uint64(q)]) >> 22) & 0x3F) - ((np.int64(words[np.uint64(q - 1)]) >> 22) & 0x3F)
+            tprev = tbase | ((np.int64(words[np.uint64(i - 1)]) >> 22) & 0x3F)
         rejected += (i - i0) - (ne - ne0)
         if i >= stop:
             continue
@@ -184,6 +202,8 @@ def _decode20_kernel(words, start, out, trig_t, trig_id, trig_v, state, counts, 
     state[_THIGH] = thigh
     state[_LOOPS] = loops
     state[_HAVE_TIME] = have
+    state[_TMAX] = tprev
+    state[_BACK] += sign < 0
     return ne, nt, i
 
 
@@ -193,7 +213,12 @@ class _Evt2Base(WordDecoder):
 
     def reset(self):
         super().reset()
-        self.state = np.zeros(4, np.int64)
+        self.state = np.zeros(_STATE_LEN, np.int64)
+
+    @property
+    def backward_steps(self) -> int:
+        """Decoded events earlier than an event decoded before them (0: the output is time-ordered)."""
+        return int(self.state[_BACK])
 
 
 class Evt2Decoder(_Evt2Base):
@@ -280,19 +305,20 @@ class Evt2Encoder:
     """Streaming EVT 2.0 (``version="2.0"``) or EVT 2.1 (``version="2.1"``) encoder; the interface of
     ``encoders.codecs.evt3.Evt3Encoder``. EVT 2.1 output is the default little-endian 64-bit layout."""
 
-    def __init__(self, version: str = "2.0"):
+    def __init__(self, version: str = "2.0", time_base: int = 0):
         if version not in ("2.0", "2.1"):
             raise ValueError("version must be '2.0' or '2.1'")
         self.vectorise = version == "2.1"
         self.state = np.zeros(2, np.int64)
         self.last_t = 0
+        self.time_base = int(time_base)   # the words carry t - time_base (the decoder's time_base adds it back)
 
     def encode(self, events) -> bytes:
         ev = np.asarray(events)
         n = ev.shape[0]
         if n == 0:
             return b""
-        t = np.ascontiguousarray(ev["t"], dtype=np.int64)
+        t = np.ascontiguousarray(ev["t"], dtype=np.int64) - self.time_base
         x = np.ascontiguousarray(ev["x"])
         y = np.ascontiguousarray(ev["y"])
         p = np.ascontiguousarray(ev["p"])
