@@ -110,7 +110,8 @@ def train_run(data, out, dataset: str = "list", model: str = "nmnist", split: st
                       run_info={"data": {"dataset": dataset, "path": conf["data"], "samples": len(ds),
                                          "decode_skipped": report["skipped"]}})
     if rank == 0:                  # after Trainer: a refused resume leaves the folder as it was
-        (out / CONFIG).write_text(json.dumps(conf, indent=1))
+        from .trainer import _atomic_write
+        _atomic_write(out / CONFIG, json.dumps(conf, indent=1).encode())
     history = trainer.fit()
     info = json.loads((out / "run.json").read_text()) if rank == 0 and (out / "run.json").is_file() else {}
     return {"run": str(out), "epochs": trainer.epoch, "history": history, "final": info.get("final", {}),

@@ -62,7 +62,6 @@ import math
 import os
 import platform
 import sys
-import tempfile
 import time
 import warnings
 from dataclasses import asdict, dataclass, fields
@@ -236,10 +235,11 @@ def _collate(batch):
 
 
 def _atomic_write(path: Path, data: bytes):
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".part")
-    with os.fdopen(fd, "wb") as f:
-        f.write(data)
-    os.replace(tmp, path)
+    """Write ``data`` to ``path`` through ``<path>.partial`` (``encoders._atomic``: renamed when complete)."""
+    from encoders._atomic import atomic_output
+    with atomic_output(path) as tmp:
+        with open(tmp, "wb") as f:
+            f.write(data)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -578,7 +578,9 @@ class Trainer:
     def _finish(self, wall: float, cpu: float, final: dict, on_val: bool):
         from . import io as snn_io
         from . import report
-        snn_io.save(self.net, self.out / "model.h5")
+        from encoders._atomic import atomic_output
+        with atomic_output(self.out / "model.h5") as tmp:
+            snn_io.save(self.net, tmp)
         pictures = []
         try:
             pictures.append(report.plot_curves(self.history, self.out / "curves.png"))

@@ -19,7 +19,7 @@ def run(tmp_path_factory):
     data = trainkit.write_dataset(base / "data", per_class=12)
     out = base / "run"
     rc = main(["train", "--data", str(data), "--dataset", "folder", "--model", "dense", "--out", str(out),
-               "--epochs", "4", "--lr", "0.01", "--batch-size", "8", "--dt", "0.01", "--steps", "8",
+               "--epochs", "4", "--lr", "0.01", "--batch-size", "8", "--dt", "10ms", "--steps", "8",
                "--cache", str(base / "cache"), "--no-progress", "--json"])
     assert rc == 0
     return data, out, base

@@ -318,7 +318,8 @@ def test_corrupt_samples_are_skipped_counted_and_logged(tmp_path, caplog):
         out = [ds[i] for i in range(len(ds))]
     bad = [o for o in out if isinstance(o, datasets.Skipped)]
     assert [os.path.basename(b.path) for b in bad] == ["garbage.bin", "empty.bin", "broken.dat"]
-    assert "outside the 34x34 sensor" in bad[0].reason and "no events" in bad[1].reason
+    assert "outside the 34x34 sensor" in bad[0].reason
+    assert "empty file" in bad[1].reason or "no events" in bad[1].reason     # the reader's or the dataset's word
     assert "FormatError" in bad[2].reason
     assert len(ds.skipped) == 3 and len([r for r in caplog.records if "skipping sample" in r.getMessage()]) == 3
     good = [o for o in out if not isinstance(o, datasets.Skipped)]

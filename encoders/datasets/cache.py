@@ -6,7 +6,9 @@ modification time (ns), the sample's time segment, the reader options, and the r
 the source code of the reader's module and of the shared codecs, so any change to the decoding re-decodes).
 A changed source file therefore gets a new entry; stale entries are never read (``DecodeCache.clear`` removes
 them all). Entries are written atomically (temporary file + rename, JSON last), so a crash or two
-DataLoader workers writing the same entry never leave a half-written one that is read.
+DataLoader workers writing the same entry never leave a half-written one that is read. (Unlike the project's
+other files, ``encoders._atomic``, the temporary names are unique: several workers may write one entry at
+once.)
 """
 from __future__ import annotations
 

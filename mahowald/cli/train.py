@@ -7,6 +7,7 @@ import json
 import sys
 
 from . import CLIError
+from ._args import positive_duration
 
 KINDS = ("nmnist", "ncaltech101", "ncars", "gesture", "folder", "list")   # encoders.datasets.LOADERS
 # the names of snn.models.MODELS, snn.trainer.OPTIMIZERS / SCHEDULES, written out so that building the parser
@@ -39,7 +40,8 @@ def register(sub):
     p.add_argument("--patience", type=int, default=None, help="early stopping: epochs without improvement")
     p.add_argument("--loss", choices=("readout", "count"), default=None)
     p.add_argument("--val-fraction", type=float, default=None, help="stratified held-out fraction (default 0.2)")
-    p.add_argument("--dt", type=float, default=None, help="time step of the input grid (s)")
+    p.add_argument("--dt", type=positive_duration, default=None,
+                   help="time step of the input grid (seconds; 30ms, 250us suffixes; default: the recipe's)")
     p.add_argument("--steps", type=int, default=None, help="time steps per sample")
     p.add_argument("--no-augment", action="store_true", help="train without the recipe's augmentation")
     p.add_argument("--seed", type=int, default=None, help="seed of weights, split, order, augmentation (default 0)")
