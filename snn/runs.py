@@ -109,13 +109,14 @@ def train_run(data, out, dataset: str = "list", model: str = "nmnist", split: st
     trainer = Trainer(net, train, val, config=cfg, out=out, resume=resume, progress=progress, classes=ds.classes,
                       run_info={"data": {"dataset": dataset, "path": conf["data"], "samples": len(ds),
                                          "decode_skipped": report["skipped"]}})
+    trainer.note_skipped(report["skipped"])
     if rank == 0:                  # after Trainer: a refused resume leaves the folder as it was
         from .trainer import _atomic_write
         _atomic_write(out / CONFIG, json.dumps(conf, indent=1).encode())
     history = trainer.fit()
     info = json.loads((out / "run.json").read_text()) if rank == 0 and (out / "run.json").is_file() else {}
     return {"run": str(out), "epochs": trainer.epoch, "history": history, "final": info.get("final", {}),
-            "skipped": report["skipped"] + info.get("skipped", []), "wall_seconds": info.get("wall_seconds"),
+            "skipped": info.get("skipped", report["skipped"]), "wall_seconds": info.get("wall_seconds"),
             "cpu_seconds": info.get("cpu_seconds"), "net": net}
 
 

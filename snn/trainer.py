@@ -346,12 +346,20 @@ class Trainer:
             return torch.autocast(self.device.type, enabled=False)
         return torch.autocast(self.device.type, dtype=self.amp["dtype"])
 
+    def note_skipped(self, items) -> int:
+        """Record (and log once, in ``train.log``) samples left out: ``Skipped`` records or
+        ``{"path", "reason"}`` dicts (e.g. what ``EventDataset.prepare`` found before training)."""
+        n = 0
+        for s in items:
+            path, reason = (s["path"], s["reason"]) if isinstance(s, dict) else (s.path, s.reason)
+            if path not in self.skipped and self.rank == 0:
+                log.warning("skipped sample %s: %s", path, reason)
+            self.skipped[path] = reason
+            n += 1
+        return n
+
     def _note_skipped(self, batch):
-        for s in batch.skipped:
-            if s.path not in self.skipped:
-                log.warning("skipped sample %s: %s", s.path, s.reason)
-            self.skipped[s.path] = s.reason
-        return len(batch.skipped)
+        return self.note_skipped(batch.skipped)
 
     # --- one epoch -----------------------------------------------------------------------------------
     def _train_epoch(self) -> dict:

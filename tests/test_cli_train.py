@@ -1,5 +1,6 @@
 """snn train / evaluate / export on a small dataset, their error paths, and the parser's names."""
 import json
+import os
 
 import nir
 import numpy as np
@@ -102,3 +103,18 @@ def test_parser_names_match_the_library():
     from snn.trainer import OPTIMIZERS, SCHEDULES
     assert set(cli_train.KINDS) == set(LOADERS) and set(cli_train.MODELS) == set(MODELS)
     assert tuple(cli_train.OPTIMIZERS) == OPTIMIZERS and tuple(cli_train.SCHEDULES) == SCHEDULES
+
+
+def test_corrupt_files_are_listed_in_the_run_log(tmp_path, capsys):
+    data = trainkit.write_dataset(tmp_path / "data", per_class=6)
+    (data / "class1" / "zz_broken.npy").write_bytes(b"\x93NUMPY garbage")
+    out = tmp_path / "run"
+    rc = main(["train", "--data", str(data), "--dataset", "folder", "--model", "dense", "--out", str(out),
+               "--epochs", "1", "--dt", "10ms", "--steps", "8", "--no-cache", "--no-progress"])
+    captured = capsys.readouterr()
+    assert rc == 0 and "; 1 skipped" in captured.out
+    assert "warning: skipped" in captured.err and "zz_broken.npy" in captured.err
+    info = json.loads((out / "run.json").read_text())
+    assert [os.path.basename(s["path"]) for s in info["data"]["decode_skipped"]] == ["zz_broken.npy"]
+    assert "zz_broken.npy" in (out / "train.log").read_text()
+    assert info["train_samples"] + info["val_samples"] == 18            # every other sample was used
