@@ -184,11 +184,14 @@ class _InsideSensor(T.Transform):
 
 
 def export_run(run, path, strict: bool = True) -> Path:
-    """Write the run's trained network to ``path`` as a NIR file (``nir.write``)."""
+    """Write the run's trained network to ``path`` as a NIR file (``nir.write``, atomically)."""
     import nir
     net, _ = load_run(run)
+    from encoders._atomic import atomic_output
     path = Path(path)
     if path.parent and not path.parent.exists():
         path.parent.mkdir(parents=True, exist_ok=True)
-    nir.write(path, net.to_nir(strict=strict))
+    graph = net.to_nir(strict=strict)
+    with atomic_output(path) as tmp:               # written whole or not at all
+        nir.write(tmp, graph)
     return path
