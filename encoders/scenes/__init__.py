@@ -42,11 +42,21 @@ polygons (``shapes``, ``shapes_translation``, ``shapes_rotation``, ``square``): 
     ``corner_tracks(rate_hz) -> structured array (t float64 s, id int32, x, y float64, visible bool)``;
     ``nearest_corner(events) -> (dist float64 px, id int32)`` per event: distance from the event's pixel
         centre to the nearest *visible* corner at the event's time (inf / -1 when none).
-plane (textured plane translating / rotating / zooming parallel to the image plane): ``FlowTruth``
+    ``edge_flow(events) -> (flow, unit edge normal, distance)`` of the nearest visible polygon edge within
+        1 px; ``event_flow(events)`` its flow (rigid motion of that polygon at the edge point).
+bars (bars translating at constant velocities), pinwheel (sectors turning about the image centre), leaves
+    (a rigid plane of random overlapping polygons translating, rotating or looming): polygon scenes, so
+    ``PolygonTruth`` as above.
+plane (textured plane translating / rotating / zooming / looming parallel to the image plane): ``FlowTruth``
     ``flow(x, y, t) -> (vx, vy)`` px/s, analytic; ``event_flow(events) -> (M, 2)`` float32 flow at each
-    event's pixel centre and time; ``pose(t) -> (cx, cy, theta, scale)``.
+    event's pixel centre and time; ``pose(t) -> (cx, cy, theta, scale)``; the scene's ``gradient(x, y, t)``
+    is the analytic intensity gradient.
 disk (rotating disk with one dark dot): ``DiskTruth``: ``flow``, ``event_flow`` as above (zero off the
     disk), ``dot(t) -> (2,)`` / ``(len(t), 2)`` dot centre, ``dot_tracks(rate_hz)``.
+Flow scenes (polygons, plane, disk) share ``truth.flow_per_event(events) -> {"flow", "normal_flow",
+    "lifetime"}``: the full flow, its component along the local edge normal / brightness gradient (what a
+    local method measures) and the lifetime ``1 / |normal_flow|`` (s), per event (``base.FLOW_PER_EVENT``);
+    ``snn simulate`` writes them as ``event_flow``, ``event_normal_flow``, ``event_lifetime``.
 ball (ball thrown on a ballistic path towards the camera): ``BallTruth``: ``position(t)`` 3-D centre
     in the camera frame (metres; x right, y down, z forward), ``image(t) -> (u, v, radius_px)``,
     ``t_contact`` (s, when the ball's surface reaches the camera plane z = 0), ``ttc(t)`` (= t_contact -

@@ -20,9 +20,40 @@ class Truth:
     def per_event(self, events) -> dict:
         return {}
 
+    def flow_per_event(self, events) -> dict:
+        """Flow truth per event: ``{"flow", "normal_flow", "lifetime", ...}`` (see ``FLOW_PER_EVENT``), or an
+        empty dict for a scene without flow truth."""
+        return {}
+
     def _times(self, rate_hz):
         n = int(np.floor(self.duration_s * rate_hz + 1e-9)) + 1
         return np.arange(n) / float(rate_hz)
+
+
+#: per-event flow truth, the same fields for every scene that has it (``Truth.flow_per_event``)
+FLOW_PER_EVENT = {
+    "flow": "true optical flow (vx, vy) px/s of the edge or texture at each event's pixel centre and time, "
+            "(M, 2) float32; NaN where the scene defines none (e.g. no edge within 1 px)",
+    "normal_flow": "its component along the local brightness gradient (the edge normal): what a local "
+                   "method can measure, (M, 2) float32",
+    "lifetime": "true event lifetime 1 / |normal_flow| (s): the time the edge takes to move one pixel along "
+                "its normal, (M,) float32 (inf where the normal flow is 0)",
+}
+
+
+def normal_flow_and_lifetime(flow, normal):
+    """``(normal_flow, lifetime)`` from full flow ``(M, 2)`` and edge normals ``(M, 2)`` (any length, any
+    sign; a zero normal gives NaN): ``v_n = (v . n) n / |n|^2``, ``lifetime = 1 / |v_n|`` seconds."""
+    flow = np.asarray(flow, np.float64)
+    normal = np.asarray(normal, np.float64)
+    nn = np.einsum("ij,ij->i", normal, normal)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        k = np.einsum("ij,ij->i", flow, normal) / nn
+        vn = normal * k[:, None]
+        speed = np.hypot(vn[:, 0], vn[:, 1])
+        life = np.where(speed > 0, 1.0 / speed, np.inf)
+    life = np.where(np.isnan(speed), np.nan, life)
+    return vn.astype(np.float32), life.astype(np.float32)
 
 
 class Scene:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .base import Scene, Truth
+from .base import FLOW_PER_EVENT, Scene, Truth, normal_flow_and_lifetime
 from .raster import PolygonCanvas, circle_polygon
 from .registry import register
 
@@ -55,7 +55,9 @@ class DiskTruth(Truth):
     FIELDS = {"t": "sample times (s)", "dot": "dot centre (px) at t, shape (T, 2)",
               "centre": "disk centre (px), shape (2,)", "omega": "angular velocity (rad/s, y-down image: "
               "positive turns from +x towards +y)", "radius": "disk radius (px)", "dot_radius": "dot radius (px)"}
-    PER_EVENT = {"flow": "rigid-rotation flow (vx, vy) px/s at each event's pixel centre (0 off the disk)"}
+    PER_EVENT = dict(FLOW_PER_EVENT, flow="rigid-rotation flow (vx, vy) px/s at each event's pixel centre (0 off "
+                                         "the disk)", normal_flow="its component along the dot's radius through "
+                                         "the pixel centre (the dot's edge normal), (M, 2) float32")
 
     def __init__(self, scene):
         self.scene = scene
@@ -74,8 +76,15 @@ class DiskTruth(Truth):
         vx, vy = self.flow(events["x"].astype(np.float64), events["y"].astype(np.float64))
         return np.stack([vx, vy], 1).astype(np.float32)
 
+    def flow_per_event(self, events) -> dict:
+        flow = self.event_flow(events)
+        dot = self.dot(events["t"].astype(np.float64) * 1e-6).reshape(-1, 2)
+        normal = np.stack([events["x"] - dot[:, 0], events["y"] - dot[:, 1]], 1)
+        vn, life = normal_flow_and_lifetime(flow, normal)
+        return {"flow": flow, "normal_flow": vn, "lifetime": life}
+
     def per_event(self, events):
-        return {"flow": self.event_flow(events)}
+        return self.flow_per_event(events)
 
     def dot_tracks(self, rate_hz=1000.0):
         ts = self._times(rate_hz)

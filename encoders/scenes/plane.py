@@ -5,7 +5,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from .base import Scene, Truth
+from .base import FLOW_PER_EVENT, Scene, Truth, normal_flow_and_lifetime
 from .registry import register
 
 _TWO_PI = 2.0 * np.pi
@@ -51,13 +51,16 @@ class PlaneScene(Scene):
     name = "plane"
 
     def __init__(self, width=346, height=260, duration=1.0, seed=0, motion="mixed", speed=60.0, omega=0.5,
-                 zoom_amp=0.2, zoom_freq=0.5, n_waves=16, max_freq=0.12, contrast=0.4):
-        if motion not in ("translation", "rotation", "zoom", "mixed"):
-            raise ValueError(f"motion must be translation, rotation, zoom or mixed, not {motion!r}")
+                 zoom_amp=0.2, zoom_freq=0.5, n_waves=16, max_freq=0.12, contrast=0.4, direction=None,
+                 loom_rate=0.5):
+        if motion not in ("translation", "rotation", "zoom", "loom", "mixed"):
+            raise ValueError(f"motion must be translation, rotation, zoom, loom or mixed, not {motion!r}")
         super().__init__(width, height, duration, seed,
                          {"motion": motion, "speed": float(speed), "omega": float(omega),
                           "zoom_amp": float(zoom_amp), "zoom_freq": float(zoom_freq), "n_waves": int(n_waves),
-                          "max_freq": float(max_freq), "contrast": float(contrast)})
+                          "max_freq": float(max_freq), "contrast": float(contrast),
+                          "direction": None if direction is None else float(direction),
+                          "loom_rate": float(loom_rate)})
         rng = np.random.default_rng(seed)
         ang = rng.uniform(0, _TWO_PI, n_waves)
         f = max_freq * np.sqrt(rng.uniform(0.05, 1.0, n_waves))      # cycles per texture unit (= px at s = 1)
@@ -66,32 +69,53 @@ class PlaneScene(Scene):
         a = rng.uniform(0.5, 1.0, n_waves)
         self.amp = contrast * a / a.sum()                            # |T - 0.5| <= contrast
         self.c0 = np.array([(self.width - 1) / 2, (self.height - 1) / 2])
-        direction = rng.uniform(0, _TWO_PI)
+        direction = rng.uniform(0, _TWO_PI) if direction is None else np.radians(float(direction))
         self.v = (speed * np.array([np.cos(direction), np.sin(direction)])
                   if motion in ("translation", "mixed") else np.zeros(2))
         self.omega = float(omega) if motion in ("rotation", "mixed") else 0.0
         self.zoom_amp = float(zoom_amp) if motion in ("zoom", "mixed") else 0.0
         self.zoom_freq = float(zoom_freq)
+        self.loom_rate = float(loom_rate) if motion == "loom" else 0.0
         self.truth = FlowTruth(self)
 
     def pose(self, t):
         """(cx, cy, theta, scale) at time(s) ``t``."""
         t = np.asarray(t, float)
         c = self.c0 + self.v * t[..., None]
-        return c[..., 0], c[..., 1], self.omega * t, np.exp(self.zoom_amp * np.sin(_TWO_PI * self.zoom_freq * t))
+        log_s = self.zoom_amp * np.sin(_TWO_PI * self.zoom_freq * t) + self.loom_rate * t
+        return c[..., 0], c[..., 1], self.omega * t, np.exp(log_s)
 
     def _rates(self, t):
         """(c', theta', s'/s) at t."""
-        return self.v, self.omega, self.zoom_amp * _TWO_PI * self.zoom_freq * np.cos(_TWO_PI * self.zoom_freq * t)
+        return self.v, self.omega, (self.zoom_amp * _TWO_PI * self.zoom_freq * np.cos(_TWO_PI * self.zoom_freq * t)
+                                    + self.loom_rate)
 
-    def render(self, t, out=None):
-        cx, cy, th, s = (float(a) for a in self.pose(float(t)))
+    def _image_waves(self, t):
+        """Image-plane wave vectors, phases and (box-filtered) amplitudes at time(s) ``t`` (shape ``t.shape +
+        (n_waves,)``): ``I(p) = 0.5 + sum_k amp_k cos(2 pi (kx_k x + ky_k y) + ph_k)``."""
+        cx, cy, th, s = (np.asarray(a, np.float64)[..., None] for a in self.pose(t))
         # image-plane wave vectors: f . q = (R(theta) f / s) . (p - c)
         cs, sn = np.cos(th), np.sin(th)
         kx = (cs * self.kq[:, 0] - sn * self.kq[:, 1]) / s
         ky = (sn * self.kq[:, 0] + cs * self.kq[:, 1]) / s
         ph = self.phase - _TWO_PI * (kx * cx + ky * cy)
         amp = self.amp * np.sinc(kx) * np.sinc(ky)                   # exact unit-pixel box average
+        return kx, ky, ph, amp
+
+    def gradient(self, x, y, t, batch: int = 65536):
+        """(dI/dx, dI/dy) of the rendered (pixel-averaged) intensity at image points ``(x, y)`` and times ``t``
+        (1-D arrays of one length), analytic."""
+        x, y, t = (np.atleast_1d(np.asarray(a, np.float64)) for a in (x, y, t))
+        gx, gy = np.empty(len(x)), np.empty(len(x))
+        for a in range(0, len(x), batch):
+            sl = slice(a, a + batch)
+            kx, ky, ph, amp = self._image_waves(t[sl])
+            d = -_TWO_PI * amp * np.sin(_TWO_PI * (kx * x[sl, None] + ky * y[sl, None]) + ph)
+            gx[sl], gy[sl] = (d * kx).sum(1), (d * ky).sum(1)
+        return gx, gy
+
+    def render(self, t, out=None):
+        kx, ky, ph, amp = self._image_waves(float(t))
         if out is None:
             out = np.empty((self.height, self.width), np.float32)
         _render_waves(out, kx, ky, ph, amp, 0.5)
@@ -101,7 +125,7 @@ class PlaneScene(Scene):
         cx, cy, _, _ = self.pose(float(t))
         r = np.hypot(np.maximum(abs(cx), abs(self.width - 1 - cx)), np.maximum(abs(cy), abs(self.height - 1 - cy)))
         v, w, z = self._rates(float(t))
-        return float(np.hypot(*v) + (abs(w) + abs(self.zoom_amp * _TWO_PI * self.zoom_freq)) * r)
+        return float(np.hypot(*v) + (abs(w) + abs(self.zoom_amp * _TWO_PI * self.zoom_freq) + abs(self.loom_rate)) * r)
 
 
 class FlowTruth(Truth):
@@ -109,7 +133,10 @@ class FlowTruth(Truth):
               "theta": "plane rotation (rad) at t", "scale": "plane scale at t",
               "velocity": "c'(t): origin velocity (px/s), shape (T, 2)", "omega": "theta'(t) rad/s",
               "zoom_rate": "s'(t)/s(t) 1/s; flow(p, t) = velocity + zoom_rate (p - c) + omega J (p - c)"}
-    PER_EVENT = {"flow": "analytic optical flow (vx, vy) px/s at each event's pixel centre and time, (M, 2)"}
+    PER_EVENT = dict(FLOW_PER_EVENT, flow="analytic optical flow (vx, vy) px/s at each event's pixel centre and "
+                                         "time, (M, 2) float32", normal_flow="its component along the analytic "
+                                         "intensity gradient at the pixel centre (the normal of the level lines "
+                                         "whose crossings make the events), (M, 2) float32")
 
     def __init__(self, scene):
         self.scene = scene
@@ -130,8 +157,17 @@ class FlowTruth(Truth):
                            events["t"].astype(np.float64) * 1e-6)
         return np.stack([vx, vy], 1).astype(np.float32)
 
+    def flow_per_event(self, events) -> dict:
+        t = events["t"].astype(np.float64) * 1e-6
+        x, y = events["x"].astype(np.float64), events["y"].astype(np.float64)
+        vx, vy = self.flow(x, y, t)
+        flow = np.stack([vx, vy], 1)
+        gx, gy = self.scene.gradient(x, y, t) if len(t) else (np.zeros(0), np.zeros(0))
+        vn, life = normal_flow_and_lifetime(flow, np.stack([gx, gy], 1))
+        return {"flow": flow.astype(np.float32), "normal_flow": vn, "lifetime": life}
+
     def per_event(self, events):
-        return {"flow": self.event_flow(events)}
+        return self.flow_per_event(events)
 
     def arrays(self, rate_hz=1000.0):
         s = self.scene

@@ -7,15 +7,16 @@ import math
 import numba
 import numpy as np
 
-from .base import Scene, Truth
+from .base import FLOW_PER_EVENT, Scene, Truth, normal_flow_and_lifetime
 from .raster import PolygonCanvas, bboxes, draw_polygons, restore
 from .registry import register
 
 _TWO_PI = 2.0 * np.pi
 
 
-# pose parameters per polygon, one row each: c0x c0y ampx ampy fx fy phx phy theta0 omega rot_amp rot_freq
-_POSE_COLUMNS = 12
+# pose parameters per polygon, one row each: c0x c0y ampx ampy fx fy phx phy theta0 omega rot_amp rot_freq vx vy
+# loom (scale exp(loom t))
+_POSE_COLUMNS = 15
 
 
 @numba.njit(cache=True)
@@ -26,10 +27,11 @@ def _vertices_at(ts, pose, owner, lvx, lvy, out):
         t = ts[a]
         for j in range(owner.shape[0]):
             p = pose[owner[j]]
-            cx = p[0] + p[2] * math.sin(tp * p[4] * t + p[6])
-            cy = p[1] + p[3] * math.sin(tp * p[5] * t + p[7])
+            cx = p[0] + p[12] * t + p[2] * math.sin(tp * p[4] * t + p[6])
+            cy = p[1] + p[13] * t + p[3] * math.sin(tp * p[5] * t + p[7])
             th = p[8] + p[9] * t + p[10] * math.sin(tp * p[11] * t)
-            c, s = math.cos(th), math.sin(th)
+            sc = math.exp(p[14] * t)
+            c, s = sc * math.cos(th), sc * math.sin(th)
             out[a, j, 0] = cx + c * lvx[j] - s * lvy[j]
             out[a, j, 1] = cy + s * lvx[j] + c * lvy[j]
 
@@ -41,11 +43,12 @@ def _speed_bound(t, pose, rmax, horizon):
     best = 0.0
     for k in range(pose.shape[0]):
         p = pose[k]
-        vx = p[2] * tp * p[4] * math.cos(tp * p[4] * t + p[6])
-        vy = p[3] * tp * p[5] * math.cos(tp * p[5] * t + p[7])
+        vx = p[12] + p[2] * tp * p[4] * math.cos(tp * p[4] * t + p[6])
+        vy = p[13] + p[3] * tp * p[5] * math.cos(tp * p[5] * t + p[7])
         w = p[9] + p[10] * tp * p[11] * math.cos(tp * p[11] * t)
-        acc = math.hypot(p[2] * (tp * p[4]) ** 2, p[3] * (tp * p[5]) ** 2) + abs(p[10]) * (tp * p[11]) ** 2 * rmax[k]
-        best = max(best, math.hypot(vx, vy) + abs(w) * rmax[k] + acc * horizon)
+        r = rmax[k] * math.exp(p[14] * (t + horizon))
+        acc = math.hypot(p[2] * (tp * p[4]) ** 2, p[3] * (tp * p[5]) ** 2) + abs(p[10]) * (tp * p[11]) ** 2 * r
+        best = max(best, math.hypot(vx, vy) + (abs(w) + abs(p[14])) * r + acc * horizon)
     return best
 
 
@@ -71,6 +74,130 @@ def _render_frame(out, bg, t, pose, owner, lvx, lvy, starts, vals, scratch, vbuf
             dirty[k, 3] = max(last[k, 3], new[k, 3])
     draw_polygons(out, scratch, vx, vy, starts, vals)
     last[:] = new
+
+
+@numba.njit(cache=True)
+def _inside_poly(px, py, vx, vy, a, b):
+    """Even-odd test of point (px, py) against the polygon with vertices ``vx/vy[a:b]``."""
+    ins = False
+    j = b - 1
+    for i in range(a, b):
+        if (vy[i] > py) != (vy[j] > py):
+            xc = (vx[j] - vx[i]) * (py - vy[i]) / (vy[j] - vy[i]) + vx[i]
+            if px < xc:
+                ins = not ins
+        j = i
+    return ins
+
+
+@numba.njit(cache=True)
+def _polygon_vertices(t, pose, k, lvx, lvy, a, b, vx, vy):
+    """Vertices ``a:b`` (polygon ``k``) at time ``t`` into ``vx, vy``; returns (centre x, centre y)."""
+    tp = 2.0 * math.pi
+    p = pose[k]
+    cx = p[0] + p[12] * t + p[2] * math.sin(tp * p[4] * t + p[6])
+    cy = p[1] + p[13] * t + p[3] * math.sin(tp * p[5] * t + p[7])
+    th = p[8] + p[9] * t + p[10] * math.sin(tp * p[11] * t)
+    sc = math.exp(p[14] * t)
+    c, s = sc * math.cos(th), sc * math.sin(th)
+    for j in range(a, b):
+        vx[j] = cx + c * lvx[j] - s * lvy[j]
+        vy[j] = cy + s * lvx[j] + c * lvy[j]
+    return cx, cy
+
+
+@numba.njit(cache=True)
+def _edge_truth(et, ex, ey, pose, lvx, lvy, starts, max_dist, bucket, reach, flow, normal, dist):
+    """Per event (time ``et`` s, time-ordered; pixel centre ``ex, ey``): the nearest polygon edge within
+    ``max_dist`` px whose nearest point is not covered by a polygon drawn later; ``flow`` = that polygon's
+    rigid motion at that point, ``normal`` = the edge's unit normal, ``dist`` = the distance (NaN / inf when
+    none). Events are taken in time buckets of ``bucket`` s: polygons whose box at the bucket's middle,
+    grown by ``reach`` px (how far a vertex moves in half a bucket, plus ``max_dist``), misses the event
+    are skipped; the others are placed exactly at the event's time."""
+    tp = 2.0 * math.pi
+    n_poly = starts.shape[0] - 1
+    nv = lvx.shape[0]
+    vx = np.empty(nv)
+    vy = np.empty(nv)
+    box = np.empty((n_poly, 4))
+    cand = np.empty(n_poly, np.int64)
+    placed = np.empty(n_poly, np.float64)     # time at which vx/vy hold polygon k (NaN: not placed)
+    n = et.shape[0]
+    e0 = 0
+    while e0 < n:
+        tb = et[e0] + 0.5 * bucket
+        e1 = e0
+        while e1 < n and et[e1] < et[e0] + bucket:
+            e1 += 1
+        for k in range(n_poly):
+            _polygon_vertices(tb, pose, k, lvx, lvy, starts[k], starts[k + 1], vx, vy)
+            x0 = y0 = np.inf
+            x1 = y1 = -np.inf
+            for j in range(starts[k], starts[k + 1]):
+                x0, x1 = min(x0, vx[j]), max(x1, vx[j])
+                y0, y1 = min(y0, vy[j]), max(y1, vy[j])
+            box[k, 0], box[k, 1], box[k, 2], box[k, 3] = x0 - reach, y0 - reach, x1 + reach, y1 + reach
+            placed[k] = np.nan
+        for e in range(e0, e1):
+            t = et[e]
+            px, py = ex[e], ey[e]
+            nc = 0
+            for k in range(n_poly):
+                if box[k, 0] <= px <= box[k, 2] and box[k, 1] <= py <= box[k, 3]:
+                    cand[nc] = k
+                    nc += 1
+                    if placed[k] != t:
+                        _polygon_vertices(t, pose, k, lvx, lvy, starts[k], starts[k + 1], vx, vy)
+                        placed[k] = t
+            best = np.inf
+            bk = -1
+            bqx = bqy = bnx = bny = 0.0
+            for ci in range(nc):
+                k = cand[ci]
+                a, b = starts[k], starts[k + 1]
+                dk = np.inf
+                qx = qy = nx = ny = 0.0
+                for j in range(a, b):
+                    jn = j + 1 if j + 1 < b else a
+                    sx, sy = vx[jn] - vx[j], vy[jn] - vy[j]
+                    ll = sx * sx + sy * sy
+                    if ll <= 0.0:
+                        continue
+                    u = ((px - vx[j]) * sx + (py - vy[j]) * sy) / ll
+                    u = min(max(u, 0.0), 1.0)
+                    cx, cy = vx[j] + u * sx, vy[j] + u * sy
+                    d = math.hypot(px - cx, py - cy)
+                    if d < dk:
+                        dk, qx, qy = d, cx, cy
+                        inv = 1.0 / math.sqrt(ll)
+                        nx, ny = -sy * inv, sx * inv
+                if dk > max_dist or dk >= best:
+                    continue
+                covered = False
+                for cj in range(ci + 1, nc):          # candidates are in painting order
+                    m = cand[cj]
+                    if box[m, 0] <= qx <= box[m, 2] and box[m, 1] <= qy <= box[m, 3] and \
+                            _inside_poly(qx, qy, vx, vy, starts[m], starts[m + 1]):
+                        covered = True
+                        break
+                if not covered:
+                    best, bk, bqx, bqy, bnx, bny = dk, k, qx, qy, nx, ny
+            if bk < 0:
+                flow[e, 0] = flow[e, 1] = np.nan
+                normal[e, 0] = normal[e, 1] = np.nan
+                dist[e] = np.inf
+                continue
+            p = pose[bk]
+            ccx = p[0] + p[12] * t + p[2] * math.sin(tp * p[4] * t + p[6])
+            ccy = p[1] + p[13] * t + p[3] * math.sin(tp * p[5] * t + p[7])
+            dcx = p[12] + p[2] * tp * p[4] * math.cos(tp * p[4] * t + p[6])
+            dcy = p[13] + p[3] * tp * p[5] * math.cos(tp * p[5] * t + p[7])
+            w = p[9] + p[10] * tp * p[11] * math.cos(tp * p[11] * t)
+            flow[e, 0] = dcx - w * (bqy - ccy) + p[14] * (bqx - ccx)
+            flow[e, 1] = dcy + w * (bqx - ccx) + p[14] * (bqy - ccy)
+            normal[e, 0], normal[e, 1] = bnx, bny
+            dist[e] = best
+        e0 = e1
 
 
 def _shape_library(rng, radius):
@@ -122,12 +249,15 @@ def _inside(px, py, poly):
 
 
 class PolygonScene(Scene):
-    """Polygons with poses ``c_k(t) = c0 + A * sin(2 pi f t + phi)`` and ``theta_k(t) = theta0 + omega t +
-    B sin(2 pi f_r t)``, painted in index order (later ones cover earlier ones) on a uniform background.
+    """Polygons with poses ``c_k(t) = c0 + u t + A * sin(2 pi f t + phi)``, ``theta_k(t) = theta0 +
+    omega t + B sin(2 pi f_r t)`` and scale ``s_k(t) = exp(loom t)`` (vertex ``q`` local -> ``c_k + s_k R(theta_k)
+    q``), painted in index order (later ones cover earlier ones) on a uniform background. A point ``p`` of
+    polygon ``k`` moves at ``c_k'(t) + theta_k'(t) J (p - c_k(t)) + loom (p - c_k(t))``, ``J (dx, dy) =
+    (-dy, dx)`` (the flow truth, ``PolygonTruth.event_flow``).
 
     ``shapes``: list of dicts with ``vertices`` (n, 2) local coordinates, ``value`` (intensity),
-    ``c0`` (2,), ``amp`` (2,), ``freq`` (2,) Hz, ``phase`` (2,), ``theta0``, ``omega`` rad/s,
-    ``rot_amp`` rad, ``rot_freq`` Hz.
+    ``c0`` (2,), ``velocity`` (2,) px/s (``u``, default 0), ``amp`` (2,), ``freq`` (2,) Hz, ``phase`` (2,),
+    ``theta0``, ``omega`` rad/s, ``rot_amp`` rad, ``rot_freq`` Hz, ``loom`` 1/s (default 0).
     """
 
     name = "shapes"
@@ -139,12 +269,12 @@ class PolygonScene(Scene):
             self.name = name
         self.background = float(background)
         self.params["background"] = self.background
-        keys = ("c0", "amp", "freq", "phase")
+        keys = ("c0", "amp", "freq", "phase", "velocity")
         self._v = [np.asarray(s["vertices"], float) for s in shapes]
         self._val = np.array([s["value"] for s in shapes], float)
         self._pose = {k: np.array([np.asarray(s.get(k, (0.0, 0.0)), float) for s in shapes]).reshape(-1, 2)
                       for k in keys}
-        for k in ("theta0", "omega", "rot_amp", "rot_freq"):
+        for k in ("theta0", "omega", "rot_amp", "rot_freq", "loom"):
             self._pose[k] = np.array([float(s.get(k, 0.0)) for s in shapes])
         self._owner = np.concatenate([np.full(len(v), k) for k, v in enumerate(self._v)]).astype(np.int64)
         allv = np.concatenate(self._v)
@@ -156,7 +286,8 @@ class PolygonScene(Scene):
         self.shapes = shapes
         self._posearr = np.column_stack([self._pose["c0"], self._pose["amp"], self._pose["freq"],
                                            self._pose["phase"], self._pose["theta0"], self._pose["omega"],
-                                           self._pose["rot_amp"], self._pose["rot_freq"]]).reshape(-1, _POSE_COLUMNS)
+                                           self._pose["rot_amp"], self._pose["rot_freq"],
+                                           self._pose["velocity"], self._pose["loom"]]).reshape(-1, _POSE_COLUMNS)
         self._vbuf = np.empty((1, len(self._owner), 2))
         self._rects = np.zeros((len(self._v), 4), np.int64)     # boxes of the last frame drawn
         self._dirty = np.zeros((len(self._v), 4), np.int64)
@@ -168,9 +299,19 @@ class PolygonScene(Scene):
         """(centres (..., K, 2), angles (..., K)) at time(s) ``t``."""
         p = self._pose
         t = np.asarray(t, float)[..., None]
-        c = p["c0"] + p["amp"] * np.sin(_TWO_PI * p["freq"] * t[..., None] + p["phase"])
+        c = p["c0"] + p["velocity"] * t[..., None] + p["amp"] * np.sin(_TWO_PI * p["freq"] * t[..., None] + p["phase"])
         th = p["theta0"] + p["omega"] * t + p["rot_amp"] * np.sin(_TWO_PI * p["rot_freq"] * t)
         return c, th
+
+    def pose_rates(self, t):
+        """(centre velocities (..., K, 2) px/s, angular velocities (..., K) rad/s) at time(s) ``t``."""
+        p = self._pose
+        t = np.asarray(t, float)[..., None]
+        w = _TWO_PI * p["freq"]
+        dc = p["velocity"] + p["amp"] * w * np.cos(w * t[..., None] + p["phase"])
+        wr = _TWO_PI * p["rot_freq"]
+        dth = p["omega"] + p["rot_amp"] * wr * np.cos(wr * t)
+        return dc, dth
 
     def vertices(self, t):
         """All vertices (N, 2) at time ``t`` (or (len(t), N, 2)), polygon after polygon (= corner ids)."""
@@ -196,6 +337,10 @@ class PolygonScene(Scene):
         _render_frame(out, self._bg, float(t), self._posearr, self._owner, self._vx, self._vy, self._starts,
                       self._val, self._canvas.scratch, self._vbuf, self._rects, self._dirty, partial)
         self.dirty = self._dirty if partial else None
+        if partial and len(self._dirty) > 8:   # many boxes (a texture of polygons): the whole image is cheaper
+            d = self._dirty
+            if int(((d[:, 1] - d[:, 0]) * (d[:, 3] - d[:, 2])).sum()) >= self.width * self.height:
+                self.dirty = None
         self._last_out = out
         return out
 
@@ -214,7 +359,12 @@ class PolygonTruth(Truth):
     }
     PER_EVENT = {"corner_dist": "distance (px) from each event's pixel centre to the nearest visible "
                                 "corner at the event's time (inf when none)",
-                 "corner_id": "id of that corner (-1 when none)"}
+                 "corner_id": "id of that corner (-1 when none)",
+                 **FLOW_PER_EVENT, "edge_dist": "distance (px) from the pixel centre to the edge that gives the "
+                                                "flow (inf when no visible edge is within 1 px)"}
+    #: events farther than this from every visible edge get no flow truth (NaN): a pixel changes while an
+    #: edge crosses its square, whose centre is at most 0.71 px from it
+    EDGE_MAX_DIST = 1.0
 
     def __init__(self, scene: PolygonScene):
         self.scene = scene
@@ -283,9 +433,39 @@ class PolygonTruth(Truth):
             ids[a:b] = np.where(np.isfinite(dj), j, -1)
         return dist, ids
 
+    def edge_flow(self, events, max_dist: float | None = None):
+        """Per event: ``(flow (M, 2), unit edge normal (M, 2), distance (M,))`` of the nearest visible polygon
+        edge within ``max_dist`` px (default ``EDGE_MAX_DIST``) of the pixel centre at the event's time;
+        flow is the edge's polygon's rigid motion ``c' + theta' J (q - c)`` at the edge point ``q`` nearest
+        to the pixel centre (NaN where no edge is near)."""
+        s = self.scene
+        n = len(events)
+        flow, normal, dist = np.empty((n, 2)), np.empty((n, 2)), np.empty(n)
+        if n:
+            t = events["t"].astype(np.float64) * 1e-6
+            if np.any(t[1:] < t[:-1]):
+                raise ValueError("edge_flow needs time-ordered events")
+            md = float(self.EDGE_MAX_DIST if max_dist is None else max_dist)
+            bucket = 1e-3
+            reach = md + 1.0 + 0.5 * bucket * max(s.max_speed(float(a)) for a in np.linspace(t[0], t[-1], 9))
+            _edge_truth(t, events["x"].astype(np.float64), events["y"].astype(np.float64), s._posearr, s._vx, s._vy,
+                        s._starts, md, bucket, reach, flow, normal, dist)
+        return flow, normal, dist
+
+    def event_flow(self, events) -> np.ndarray:
+        """(M, 2) float32 true flow per event (NaN away from edges), see ``edge_flow``."""
+        return self.edge_flow(events)[0].astype(np.float32)
+
+    def flow_per_event(self, events) -> dict:
+        """{"flow", "normal_flow", "lifetime", "edge_dist"} per event (see ``PER_EVENT``)."""
+        flow, normal, dist = self.edge_flow(events)
+        vn, life = normal_flow_and_lifetime(flow, normal)
+        return {"flow": flow.astype(np.float32), "normal_flow": vn, "lifetime": life,
+                "edge_dist": dist.astype(np.float32)}
+
     def per_event(self, events) -> dict:
         d, i = self.nearest_corner(events)
-        return {"corner_dist": d.astype(np.float32), "corner_id": i}
+        return {"corner_dist": d.astype(np.float32), "corner_id": i, **self.flow_per_event(events)}
 
 
 def _random_shapes(rng, width, height, n, speed, rotation, motion):
@@ -346,3 +526,53 @@ def square(width=240, height=180, duration=2.0, seed=0, side=None, speed=60.0, r
                  phase=np.array([0.0, np.pi / 2]), theta0=0.1, omega=rotation)
     return PolygonScene([shape], width, height, duration, seed, background, name="square",
                         params={"side": side, "speed": float(speed), "rotation": float(rotation), "value": value})
+
+
+@register("bars", "bars translating at constant, known velocities (normal to their long sides); exact flow")
+def bars(width=240, height=180, duration=1.0, seed=0, n_bars=4, speed=150.0, speed_spread=0.5, length=None,
+         thickness=None, oblique=0.0, background=0.8):
+    """``n_bars`` bars (rectangles ``length`` x ``thickness`` px; default 0.45 and 0.06 x the smaller image
+    side) at random orientations, each translating at a constant velocity of ``speed * U(1 - speed_spread,
+    1 + speed_spread)`` px/s, at ``oblique`` degrees from the normal of its long sides (0: the long edges'
+    normal flow is the full flow). Each bar crosses the image centre region at mid-time, so it stays in view."""
+    rng = np.random.default_rng(seed)
+    size = min(width, height)
+    length = float(length or 0.45 * size)
+    thickness = float(thickness or 0.06 * size)
+    shapes = []
+    for _ in range(int(n_bars)):
+        theta = float(rng.uniform(0, np.pi))                      # long axis direction
+        sp = float(speed) * float(rng.uniform(1 - speed_spread, 1 + speed_spread))
+        sign = 1.0 if rng.uniform() < 0.5 else -1.0
+        a = theta + sign * np.pi / 2 + np.radians(float(oblique))  # motion direction
+        v = sp * np.array([np.cos(a), np.sin(a)])
+        mid = np.array([rng.uniform(0.3, 0.7) * (width - 1), rng.uniform(0.3, 0.7) * (height - 1)])
+        h, r = length / 2, thickness / 2
+        verts = np.array([[-h, -r], [h, -r], [h, r], [-h, r]])
+        shapes.append(dict(vertices=verts, value=float(rng.uniform(0.05, 0.35)), c0=mid - v * duration / 2,
+                           velocity=v, theta0=theta))
+    return PolygonScene(shapes, width, height, duration, seed, background, name="bars",
+                        params={"n_bars": int(n_bars), "speed": float(speed), "speed_spread": float(speed_spread),
+                                "length": length, "thickness": thickness, "oblique": float(oblique)})
+
+
+@register("pinwheel", "disk of dark and light sectors turning about the image centre (optical axis); exact flow")
+def pinwheel(width=240, height=180, duration=1.0, seed=0, n_sectors=8, omega=2.0, radius=None, background=0.8,
+             value=0.2):
+    """A disk of ``radius`` px (default 0.42 x the smaller side) centred in the image, cut into ``n_sectors``
+    equal sectors, every other one dark (``value``), turning at ``omega`` rad/s (positive: from +x towards
+    +y): the radial edges move along their normal at ``omega r`` px/s (normal flow = full flow, lifetime
+    ``1 / (omega r)``). ``seed`` sets the starting angle."""
+    rng = np.random.default_rng(seed)
+    radius = float(radius or 0.42 * min(width, height))
+    n_sectors = max(2, int(n_sectors)) // 2 * 2
+    centre = np.array([(width - 1) / 2, (height - 1) / 2])
+    n_arc = max(4, int(math.ceil(math.pi / math.acos(1 - 0.01 / radius) / n_sectors * 2)))
+    theta0 = float(rng.uniform(0, 2 * np.pi))
+    shapes = []
+    for k in range(0, n_sectors, 2):
+        a = 2 * np.pi * (k + np.linspace(0.0, 1.0, n_arc + 1)) / n_sectors
+        verts = np.vstack([[0.0, 0.0], np.stack([radius * np.cos(a), radius * np.sin(a)], 1)])
+        shapes.append(dict(vertices=verts, value=float(value), c0=centre, theta0=theta0, omega=float(omega)))
+    return PolygonScene(shapes, width, height, duration, seed, background, name="pinwheel",
+                        params={"n_sectors": n_sectors, "omega": float(omega), "radius": radius, "value": float(value)})

@@ -13,7 +13,7 @@ def register(name: str, description: str):
 
 
 def _load():
-    from . import ball, disk, edge, plane, polygons  # noqa: F401  (they register themselves)
+    from . import ball, disk, edge, leaves, plane, polygons  # noqa: F401  (they register themselves)
 
 
 def list_scenes() -> dict:
