@@ -1,0 +1,165 @@
+"""numba helpers shared by the plane-fitting estimators: the neighbourhood of an event on the Surface of
+Active Events, plane fits ``t = a x + b y + c`` and the step from a plane to flow and lifetime.
+
+Coordinates are relative to the event (``dx, dy`` in px) and times relative to it (``dt = t_i - t_e`` in us,
+<= 0 for past events), so the plane's gradient ``g = (a, b)`` is in us/px: the time the edge takes to move
+one pixel along x and y. An edge moving with normal velocity ``v`` gives ``g = v / |v|^2``, so
+``v = g / |g|^2`` (px/us) and the lifetime ``|g|`` (us) - the thesis' ``sqrt(n1^2 + n2^2) / n3`` for the plane
+normal ``n = (-a, -b, 1)``.
+"""
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+US = 1e-6
+
+
+@numba.njit(cache=True, inline="always")
+def gather(sae, pol, ex, ey, t, radius, max_age, dxs, dys, dts):
+    """The past events of the (2 radius + 1)^2 window around (ex, ey) on polarity plane ``pol`` of ``sae``
+    (the event's own pixel excluded), at most ``max_age`` us old; returns their number, with offsets and
+    relative times (<= 0) in ``dxs, dys, dts``."""
+    h, w = sae.shape[1], sae.shape[2]
+    n = 0
+    for dy in range(-radius, radius + 1):
+        yy = ey + dy
+        if yy < 0 or yy >= h:
+            continue
+        for dx in range(-radius, radius + 1):
+            xx = ex + dx
+            if xx < 0 or xx >= w or (dx == 0 and dy == 0):
+                continue
+            age = t - sae[pol, yy, xx]
+            if age <= max_age:
+                dxs[n] = dx
+                dys[n] = dy
+                dts[n] = -float(age)
+                n += 1
+    return n
+
+
+@numba.njit(cache=True, inline="always")
+def keep_newest(n, keep, dxs, dys, dts, scratch):
+    """Keep the ``keep`` newest (largest ``dts``) of the ``n`` points, compacted to the front in the
+    window's raster order; ties at the cut go to the earlier points in raster order. Returns the number
+    kept, min(n, keep). ``scratch``: float64 buffer of at least ``n``. O(n) on average (quickselect)."""
+    if n <= keep:
+        return n
+    for i in range(n):
+        scratch[i] = dts[i]
+    # quickselect: scratch[keep - 1] becomes the keep-th largest value
+    lo, hi, kth = 0, n - 1, keep - 1
+    while lo < hi:
+        pivot = scratch[(lo + hi) // 2]
+        i, j = lo, hi
+        while i <= j:
+            while scratch[i] > pivot:
+                i += 1
+            while scratch[j] < pivot:
+                j -= 1
+            if i <= j:
+                scratch[i], scratch[j] = scratch[j], scratch[i]
+                i += 1
+                j -= 1
+        if kth <= j:
+            hi = j
+        elif kth >= i:
+            lo = i
+        else:
+            break
+    cut = scratch[kth]
+    above = 0
+    for i in range(n):
+        if dts[i] > cut:
+            above += 1
+    ties = keep - above                   # points equal to the cut that still fit
+    m = 0
+    for i in range(n):
+        v = dts[i]
+        if v > cut or (v == cut and ties > 0):
+            if v == cut:
+                ties -= 1
+            dxs[m], dys[m], dts[m] = dxs[i], dys[i], v
+            m += 1
+    return m
+
+
+@numba.njit(cache=True, inline="always")
+def fit_plane(n, dxs, dys, dts, use, lam, ga, gb, res):
+    """Least squares ``t = a x + b y + c`` over the points ``i < n`` with ``use[i]``, plus ``lam * |(a, b) -
+    (ga, gb)|^2`` (a prior on the gradient; lam = 0: plain least squares). Writes (a, b, c) into ``res``;
+    returns False when the system is singular (fewer than 3 non-collinear points and no prior)."""
+    sxx = sxy = syy = sx = sy = s1 = sxt = syt = st = 0.0
+    for i in range(n):
+        if use[i]:
+            x, y, v = dxs[i], dys[i], dts[i]
+            sxx += x * x
+            sxy += x * y
+            syy += y * y
+            sx += x
+            sy += y
+            s1 += 1.0
+            sxt += x * v
+            syt += y * v
+            st += v
+    sxx += lam
+    syy += lam
+    sxt += lam * ga
+    syt += lam * gb
+    # Cramer's rule on the symmetric 3x3 normal equations [[sxx sxy sx] [sxy syy sy] [sx sy s1]]
+    c00 = syy * s1 - sy * sy
+    c01 = sy * sx - sxy * s1
+    c02 = sxy * sy - syy * sx
+    det = sxx * c00 + sxy * c01 + sx * c02
+    if not abs(det) > 1e-9 * (1.0 + sxx * syy * s1):
+        return False
+    c11 = sxx * s1 - sx * sx
+    c12 = sxy * sx - sxx * sy
+    c22 = sxx * syy - sxy * sxy
+    inv = 1.0 / det
+    res[0] = (c00 * sxt + c01 * syt + c02 * st) * inv
+    res[1] = (c01 * sxt + c11 * syt + c12 * st) * inv
+    res[2] = (c02 * sxt + c12 * syt + c22 * st) * inv
+    return True
+
+
+@numba.njit(cache=True, inline="always")
+def flow_from_gradient(a, b, min_gradient, k, vx, vy, life):
+    """Write vx, vy (px/s) and lifetime (s) of gradient (a, b) us/px at ``k``; False (nothing written)
+    when |g| < ``min_gradient`` us/px (faster than the largest speed accepted) or not finite."""
+    g2 = a * a + b * b
+    if not g2 >= min_gradient * min_gradient or not math.isfinite(g2):
+        return False
+    vx[k] = a / g2 * 1e6
+    vy[k] = b / g2 * 1e6
+    life[k] = math.sqrt(g2) * US
+    return True
+
+
+@numba.njit(cache=True, inline="always")
+def backward_neighbour(vx, vy):
+    """The 8-neighbour offset (dx, dy) pointing against the flow (where the edge came from)."""
+    ang = math.atan2(-vy, -vx)
+    k = int(math.floor(ang / (math.pi / 4) + 0.5)) % 8
+    ox = (1, 1, 0, -1, -1, -1, 0, 1)
+    oy = (0, 1, 1, 1, 0, -1, -1, -1)
+    return ox[k], oy[k]
+
+
+@numba.njit(cache=True, inline="always")
+def xorshift(state):
+    """Next value of a 64-bit xorshift generator kept in ``state[0]`` (uint64), as a uint64."""
+    s = state[0]
+    s ^= s << np.uint64(13)
+    s ^= s >> np.uint64(7)
+    s ^= s << np.uint64(17)
+    state[0] = s
+    return s
+
+
+def new_rng_state(seed: int) -> np.ndarray:
+    s = np.uint64((int(seed) * 0x9E3779B97F4A7C15 + 0x2545F4914F6CDD1D) & 0xFFFFFFFFFFFFFFFF) or np.uint64(1)
+    return np.array([s], np.uint64)

@@ -1,0 +1,374 @@
+"""A spiking direction- and speed-selective flow network (time-difference encoders), its event-driven
+kernel and its population read-out.
+
+The network (``build_network``) is made of the framework's own layers only (Conv2d, Delay, IF) and every
+reset is to a value, so it saves, exports to plain NIR and maps to hardware like any other. For each pixel,
+polarity and neighbour ``k`` (an offset ``delta_k`` in the ``N x N`` window, ``N^2 - 1`` directions and
+distances) it answers, at each event of the pixel, "how long ago did neighbour ``k`` last fire?", as one
+of ``S`` time bands ``(D_s, D_{s+1}]`` - a time-difference encoder (TDE) tuned to the direction of
+``delta_k`` and to the speeds ``|delta_k| / D_{s+1} .. |delta_k| / D_s``:
+
+    relay (IF)     one spike per pixel, polarity and time step (dt = 1 us) with an event.
+    latch (IF)     per (polarity, neighbour k, threshold s), threshold gate - 1/2, reset to the value 0:
+                   a *counter* of the neighbour's events of the last D_s: -1 from each spike of k (one step
+                   late), +1 from the same spike delayed by D_s + one step (Delay in seconds), so its
+                   membrane is minus the number of k's spikes in (t - D_s - dt, t - dt]. The centre's own
+                   spike adds the gate: the latch fires exactly when the count is 0 ("k has not fired
+                   within D_s"), and then the reset to 0 is the count itself, so nothing is lost. The gate is
+                   taken back one step later (relay -> 1x1 conv -gate -> Delay 1 step), and a latch that
+                   fired gets it back (latch -> 1x1 conv +gate, recurrent), as in the spiking corner network.
+    band (IF)      per (polarity, k, band s), threshold 1/2: +1 from latch (k, s), -1 from latch (k, s + 1)
+                   (band 0: +1 from the centre's relay, -1 from latch (k, 1)): fires at the centre's event
+                   exactly when D_s < t - t_k <= D_{s+1}, t_k being k's last event before this time step.
+                   These are the direction- and speed-selective units: ``N^2 - 1`` directions x ``S`` bands.
+
+The population read-out (``decode``) turns the band units that fired at an event into a flow vector: each
+active unit (k, s) says "the edge reached me about c_s = sqrt(D_s D_{s+1}) after it reached delta_k",
+i.e. a point (delta_k, -c_s) of the local time surface. Of the units, the newer half (smallest bands)
+is kept; a plane ``t = a x + b y + c`` through the event is chosen by RANSAC (seeded, as in ``planefit``)
+and refitted by least squares on the units within ``mu`` of it; fewer than ``min_units`` agreeing units:
+no flow. The region read-out then averages the time gradients ``(a, b)`` decoded in the 3 x 3 neighbourhood
+(same polarity) within ``pool_lifetimes`` lifetimes: ``v = g / |g|^2``, lifetime ``|g|``.
+
+``SpikingFlow`` is the network's event-driven evaluation as one numba kernel: per event it reads, for
+each neighbour, the time of its last relay spike before the event's step (which is all the latches hold:
+their counts answer "none within D_s") and finds its band by comparing with the thresholds, then decodes;
+no fan-out through the 2 x (N^2 - 1) x S latch synapses. The framework's generic ``EventEngine`` runs the
+same network to the same band spikes (tested), so does the network after a plain NIR round trip.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+
+import numba
+import numpy as np
+
+from ._planes import fit_plane, keep_newest, new_rng_state, xorshift
+from .base import NEVER, FlowEstimator
+
+NO_BAND = -1
+
+
+def default_thresholds(first_us: int = 200, last_us: int = 100_000, bands: int = 64) -> tuple:
+    """``(D_1, .., D_S)`` in whole microseconds, log-spaced from ``first_us`` to ``last_us`` (``D_0 = 0``)."""
+    d = np.unique(np.round(np.geomspace(first_us, last_us, bands)).astype(np.int64))
+    return tuple(int(v) for v in d)
+
+
+@dataclass(frozen=True)
+class SpikingFlowParams:
+    """Parameters of the spiking flow network and its read-out (docs/flow.md shows what they do).
+
+    n: window side (odd): the TDEs look at the ``n^2 - 1`` neighbours. thresholds_us: ``D_1 < .. < D_S``,
+    whole microseconds; band 0 is ``(0, D_1]``, band s ``(D_s, D_{s+1}]``; neighbours older than ``D_S``
+    give nothing. dt: the network's time step (s; gate cancel / restore one step later). gate: the centre
+    event's weight on the latches. Read-out: keep (the newest ``keep`` units; default ``n^2 // 2``), mu (us:
+    RANSAC inlier distance; at least mu_rel times the kept units' mean time), min_units (agreeing units, the event included, for a flow), iterations
+    (RANSAC draws), pool_lifetimes (region read-out: the 3 x 3 neighbourhood's estimates younger than this
+    many lifetimes are averaged; 0: per-event read-out), max_speed (px/s), seed.
+    """
+
+    n: int = 7
+    thresholds_us: tuple = field(default_factory=default_thresholds)
+    dt: float = 1e-6
+    gate: float = 1.0
+    keep: int | None = None
+    mu: float = 1000.0
+    mu_rel: float = 0.15
+    min_units: int | None = None
+    iterations: int = 8
+    pool_lifetimes: float = 2.0
+    max_speed: float = 10_000.0
+    seed: int = 0
+
+    def __post_init__(self):
+        d = tuple(int(v) for v in self.thresholds_us)
+        object.__setattr__(self, "thresholds_us", d)
+        if self.n < 3 or self.n % 2 == 0:
+            raise ValueError(f"window side n must be odd and >= 3, not {self.n}")
+        if len(d) < 3 or d[0] < 1 or any(b <= a for a, b in zip(d, d[1:])):
+            raise ValueError("thresholds_us: at least 3 increasing whole microseconds >= 1 (3 speed bands)")
+        if abs(self.dt - 1e-6) > 1e-12:
+            raise ValueError("dt must be 1e-6 s (the event timestamps' resolution)")
+        if not (self.gate > 0.5 and self.mu > 0 and self.mu_rel >= 0 and self.iterations >= 1 and self.pool_lifetimes >= 0
+                and self.max_speed > 0):
+            raise ValueError(f"bad spiking flow parameters {self}")
+
+    def as_dict(self):
+        return asdict(self)
+
+    @property
+    def n_bands(self) -> int:
+        return len(self.thresholds_us)
+
+    @property
+    def keep_units(self) -> int:
+        return self.keep if self.keep is not None else self.n * self.n // 2
+
+    @property
+    def min_agree(self) -> int:
+        return self.min_units if self.min_units is not None else int(math.ceil(self.n * self.n / 4))
+
+    def band_edges_us(self) -> np.ndarray:
+        """``D_0 = 0, D_1, .., D_S`` (int64 us)."""
+        return np.array((0,) + self.thresholds_us, np.int64)
+
+    def band_centres_us(self) -> np.ndarray:
+        """The read-out's time for each band: ``D_1 / 2`` for band 0, ``sqrt(D_s D_{s+1})`` above."""
+        d = self.band_edges_us().astype(np.float64)
+        c = np.sqrt(d[:-1] * d[1:])
+        c[0] = d[1] / 2
+        return c
+
+
+def neighbour_offsets(n: int) -> np.ndarray:
+    """(K, 2) int64 offsets (dx, dy) of the window's neighbours, raster order, centre excluded."""
+    r = n // 2
+    return np.array([(dx, dy) for dy in range(-r, r + 1) for dx in range(-r, r + 1) if dx or dy], np.int64)
+
+
+def band_units(n: int, n_bands: int):
+    """The band population's channels, per polarity: (neighbour index k, band s), k-major."""
+    return [(k, s) for k in range(n * n - 1) for s in range(n_bands)]
+
+
+def build_network(width: int, height: int, params: SpikingFlowParams = SpikingFlowParams()):
+    """The flow network for a ``width`` x ``height`` sensor: input (2, H, W) event counts (channel =
+    polarity), output the band units (2 (n^2 - 1) S, H, W): channel ``pol * K * S + k * S + s``."""
+    import snn
+
+    offs = neighbour_offsets(params.n)
+    K, S, r = len(offs), params.n_bands, params.n // 2
+    side = params.n
+    g = np.float32(params.gate)
+    # per polarity: latch channel k * S + j counts neighbour k's spikes of the last D_{j+1} (j = 0..S-1);
+    # band channel k * S + s is band s of neighbour k
+    n_ch = K * S
+    w_count = np.zeros((n_ch, 1, side, side), np.float32)
+    w_expire = np.zeros((n_ch, 1, side, side), np.float32)
+    for k, (dx, dy) in enumerate(offs):
+        w_count[k * S:(k + 1) * S, 0, dy + r, dx + r] = -1.0
+        w_expire[k * S:(k + 1) * S, 0, dy + r, dx + r] = 1.0
+    expire_s = np.tile(np.array(params.thresholds_us, np.float64) * 1e-6, 2 * K)[:, None, None]  # (2KS, 1, 1)
+    w_band = np.zeros((n_ch, S, 1, 1), np.float32)       # groups = 2K: one neighbour's S latches -> S bands
+    for s in range(S):
+        if s >= 1:
+            w_band[s::S, s - 1, 0, 0] = 1.0              # age > D_s
+        w_band[s::S, s, 0, 0] = -1.0                     # not age > D_{s+1}
+    w_band0 = np.zeros((2 * n_ch, 1, 1, 1), np.float32)  # band 0: the centre's own spike stands for "age > 0"
+    w_band0[0::S] = 1.0
+    ones = np.ones((2 * n_ch, 1, 1, 1), np.float32)
+
+    net = snn.Network(input_shape=(2, height, width), dt=params.dt)
+    net.add("relay", snn.IF(threshold=0.5, reset="value"))
+    net.add("late", snn.Delay(steps=1))                   # a neighbour's spike counts from the next step on
+    net.add("count_conv", snn.Conv2d(weight=np.concatenate([w_count, w_count]), padding=r, groups=2, bias=False))
+    net.add("expire_conv", snn.Conv2d(weight=np.concatenate([w_expire, w_expire]), padding=r, groups=2, bias=False))
+    net.add("expire", snn.Delay(seconds=expire_s))        # ... and stops counting D later
+    net.add("gate_conv", snn.Conv2d(weight=g * ones, groups=2, bias=False))
+    net.add("gate_cancel", snn.Conv2d(weight=-g * ones, groups=2, bias=False))
+    net.add("next_step", snn.Delay(steps=1))
+    net.add("latch", snn.IF(threshold=params.gate - 0.5, v_reset=0.0, reset="value"))
+    net.add("gate_restore", snn.Conv2d(weight=g * ones, groups=2 * n_ch, bias=False))
+    net.add("band_conv", snn.Conv2d(weight=np.concatenate([w_band, w_band]), groups=2 * K, bias=False))
+    net.add("band0_conv", snn.Conv2d(weight=w_band0, groups=2, bias=False))
+    net.add("band", snn.IF(threshold=0.5, reset="value"))
+    for a, b in (("input", "relay"), ("relay", "late"), ("late", "count_conv"), ("count_conv", "latch"),
+                 ("late", "expire_conv"), ("expire_conv", "expire"), ("expire", "latch"),
+                 ("relay", "gate_conv"), ("gate_conv", "latch"),
+                 ("relay", "gate_cancel"), ("gate_cancel", "next_step"), ("next_step", "latch"),
+                 ("latch", "band_conv"), ("band_conv", "band"), ("relay", "band0_conv"), ("band0_conv", "band"),
+                 ("band", "output")):
+        net.connect(a, b)
+    net.connect("latch", "gate_restore")
+    net.connect("gate_restore", "latch", recurrent=True)
+    return net
+
+
+# ---------------------------------------------------------------------------------------------------
+# event-driven evaluation. Per pixel and polarity: ``newest`` = time of its last relay spike, ``before``
+# = the one before (a neighbour's time as the latches see it at step t is newest, or before when newest
+# is t itself: the count path is one step late).
+
+def band_table(edges: np.ndarray) -> np.ndarray:
+    """int8 lookup ``table[age]`` = the band s with ``edges[s] < age <= edges[s + 1]`` for whole-us ages
+    1 .. edges[-1] (``table[0]``: NO_BAND); ages beyond the table have no band."""
+    ages = np.arange(int(edges[-1]) + 1)
+    tab = (np.searchsorted(edges, ages, side="left") - 1).astype(np.int8)
+    tab[0] = NO_BAND
+    return tab
+
+
+@numba.njit(cache=True)
+def spiking_flow_kernel(t, x, y, p, times, offs, table, centres, keep, iterations, mu, mu_rel, min_units,
+                        pool, min_gradient, grad, grad_t, rng, vx, vy, life, bands_out, record):
+    """One chunk: TDE bands of every event (into ``bands_out[k, :]`` when ``record``), then the read-out.
+    State (updated in place): ``times`` (2, H, W, 2) per pixel the last relay time and the one before;
+    ``grad`` (2, H, W, 2) the last decoded gradient per pixel (NaN: none) and ``grad_t`` its time; ``rng``.
+    Returns the number of flows."""
+    h, w = times.shape[1], times.shape[2]
+    nk = offs.shape[0]
+    max_age = table.shape[0] - 1
+    dxs = np.empty(nk + 1)
+    dys = np.empty(nk + 1)
+    dts = np.empty(nk + 1)
+    scratch = np.empty(nk + 1)
+    use = np.zeros(nk + 1, np.bool_)
+    res = np.empty(3)
+    n_flow = 0
+    for k in range(t.shape[0]):
+        te = t[k]
+        ex = np.int64(x[k])
+        ey = np.int64(y[k])
+        pol = 1 if p[k] > 0 else 0
+        if times[pol, ey, ex, 0] != te:       # the relay fires once per step
+            times[pol, ey, ex, 1] = times[pol, ey, ex, 0]
+            times[pol, ey, ex, 0] = te
+        n = 0
+        for j in range(nk):
+            qx, qy = ex + offs[j, 0], ey + offs[j, 1]
+            b = NO_BAND
+            if 0 <= qx < w and 0 <= qy < h:
+                tq = times[pol, qy, qx, 0]
+                if tq == te:
+                    tq = times[pol, qy, qx, 1]
+                age = te - tq
+                if age <= max_age:
+                    b = table[age]
+            if record:
+                bands_out[k, j] = b
+            if b != NO_BAND:
+                dxs[n] = offs[j, 0]
+                dys[n] = offs[j, 1]
+                dts[n] = -centres[b]
+                n += 1
+        # --- read-out: robust plane through the event on the band times
+        n = keep_newest(n, keep, dxs, dys, dts, scratch)
+        ok = False
+        mu_k = mu
+        if mu_rel > 0.0 and n > 0:          # the inlier distance grows with the window's time scale
+            age = 0.0
+            for m in range(n):
+                age -= dts[m]
+            mu_k = max(mu, mu_rel * age / n)
+        if n >= 2 and n + 1 >= min_units:
+            best_in = 0
+            ba = bb = 0.0
+            for _ in range(iterations):
+                i = np.int64(xorshift(rng) % np.uint64(n))
+                j = np.int64(xorshift(rng) % np.uint64(n - 1))
+                if j >= i:
+                    j += 1
+                det = dxs[i] * dys[j] - dxs[j] * dys[i]
+                if det == 0.0:
+                    continue
+                a = (dts[i] * dys[j] - dts[j] * dys[i]) / det
+                bq = (dxs[i] * dts[j] - dxs[j] * dts[i]) / det
+                cnt = 1
+                for m in range(n):
+                    if abs(dts[m] - a * dxs[m] - bq * dys[m]) <= mu_k:
+                        cnt += 1
+                if cnt > best_in:
+                    best_in, ba, bb = cnt, a, bq
+            if best_in >= min_units:
+                for m in range(n):
+                    use[m] = abs(dts[m] - ba * dxs[m] - bb * dys[m]) <= mu_k
+                dxs[n] = 0.0
+                dys[n] = 0.0
+                dts[n] = 0.0
+                use[n] = True
+                ok = fit_plane(n + 1, dxs, dys, dts, use, 0.0, 0.0, 0.0, res)
+        if not ok:
+            continue
+        a, b = res[0], res[1]
+        g2 = a * a + b * b
+        if not (g2 >= min_gradient * min_gradient and math.isfinite(g2)):
+            continue
+        grad[pol, ey, ex, 0] = a
+        grad[pol, ey, ex, 1] = b
+        grad_t[pol, ey, ex] = te
+        # --- region read-out: the 3 x 3 neighbourhood's recent gradients
+        if pool > 0.0:
+            horizon = pool * math.sqrt(g2)
+            sa = sb = 0.0
+            cnt = 0
+            for dy in range(-1, 2):
+                yy = ey + dy
+                if yy < 0 or yy >= h:
+                    continue
+                for dx in range(-1, 2):
+                    xx = ex + dx
+                    if xx < 0 or xx >= w:
+                        continue
+                    if math.isfinite(grad[pol, yy, xx, 0]) and te - grad_t[pol, yy, xx] <= horizon:
+                        sa += grad[pol, yy, xx, 0]
+                        sb += grad[pol, yy, xx, 1]
+                        cnt += 1
+            a, b = sa / cnt, sb / cnt
+            g2 = a * a + b * b
+            if not g2 > 0.0:
+                continue
+        vx[k] = a / g2 * 1e6
+        vy[k] = b / g2 * 1e6
+        life[k] = math.sqrt(g2) * 1e-6
+        n_flow += 1
+    return n_flow
+
+
+class SpikingFlow(FlowEstimator):
+    """Stateful event-driven run of the spiking flow network (``build_network``) and its read-out.
+
+    ``process(chunk)`` -> ``FLOW_DTYPE`` rows; ``bands(chunk)`` -> the band units' answer per event and
+    neighbour ((M, n^2 - 1) int8, -1 = no unit fired), which is what the network's spikes say."""
+
+    name = "snn"
+
+    def __init__(self, width: int, height: int, params: SpikingFlowParams | None = None, **overrides):
+        super().__init__(width, height)
+        base = params or SpikingFlowParams()
+        self.params = SpikingFlowParams(**{**base.as_dict(), **overrides})
+        q = self.params
+        self.offsets = neighbour_offsets(q.n)
+        self.edges = q.band_edges_us()
+        self.centres = q.band_centres_us()
+        self.table = band_table(self.edges)
+        self._record = None
+        self.reset()
+
+    def reset(self):
+        shape = (2, self.height, self.width)
+        self.times = np.full(shape + (2,), NEVER, np.int64)
+        self.grad = np.full(shape + (2,), np.nan)
+        self.grad_t = np.zeros(shape, np.int64)
+        self.rng = new_rng_state(self.params.seed)
+        self._restart()
+
+    def network(self):
+        """The network this estimator evaluates (``snn.Network``)."""
+        return build_network(self.width, self.height, self.params)
+
+    def _run(self, t, x, y, p, base, out):
+        q = self.params
+        rec = self._record if self._record is not None else np.empty((0, len(self.offsets)), np.int8)
+        return spiking_flow_kernel(t, x, y, p, self.times, self.offsets, self.table, self.centres,
+                                   q.keep_units, q.iterations, float(q.mu), float(q.mu_rel), q.min_agree,
+                                   float(q.pool_lifetimes),
+                                   1e6 / q.max_speed, self.grad, self.grad_t, self.rng, out["vx"], out["vy"],
+                                   out["lifetime"], rec, self._record is not None)
+
+    def bands(self, events) -> np.ndarray:
+        """Process ``events`` (as ``process``) and return the band of every (event, neighbour): the index s
+        of the band unit (k, s) that fired at the event, -1 where none did."""
+        n = len(events)
+        self._record = np.full((n, len(self.offsets)), NO_BAND, np.int8)
+        try:
+            self.process(events)
+            return self._record
+        finally:
+            self._record = None
+
+
+def spiking_flow(events, width: int, height: int, params: SpikingFlowParams | None = None, **overrides):
+    """``FLOW_DTYPE`` rows of the spiking flow network over a whole, time-ordered event array."""
+    return SpikingFlow(width, height, params, **overrides).process(events)
