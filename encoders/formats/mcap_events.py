@@ -676,6 +676,23 @@ class McapWriter(Writer):
             self._w.add_message(self._imu_cid, log_time=t * 1000, data=msgs[k].tobytes(), publish_time=t * 1000,
                                 sequence=k & 0xFFFFFFFF)
 
+    def add_channel(self, topic: str, schema_name: str, schema_text: str) -> int:
+        """Register a ROS 2 (CDR) channel of another message type beside the events, e.g. a task's output
+        (``tasks.flow`` writes ``sensor_msgs/msg/PointCloud2``); returns its id for ``write_message``.
+        ``schema_text`` is the ros2msg definition with its dependencies, as ROS 2 tools write it."""
+        sid = self._w.register_schema(name=schema_name, encoding="ros2msg", data=schema_text.encode())
+        return self._w.register_channel(topic=topic, message_encoding="cdr", schema_id=sid,
+                                        metadata={"offered_qos_profiles": ""})
+
+    def write_message(self, channel_id: int, t_us: int, data: bytes, sequence: int = 0):
+        """Append one serialised (CDR) message to a channel from ``add_channel``, logged at ``t_us``."""
+        if int(t_us) < 0:
+            raise ValueError(f"{self.path}: MCAP log times are unsigned: t must be >= 0 us")
+        if not self._meta_written:
+            self._write_meta()
+        self._w.add_message(channel_id, log_time=int(t_us) * 1000, data=bytes(data), publish_time=int(t_us) * 1000,
+                            sequence=int(sequence) & 0xFFFFFFFF)
+
     def _emit(self, pk, ch):
         if self.encoding == "evt3":
             if self._evt3 is None:
