@@ -15,10 +15,10 @@ from .lifetime import lifetime_figure, render_lifetime, window_frame
 from .lucas_kanade import LucasKanade, LucasKanadeParams, lk_flow
 from .metrics import flow_errors, flow_scores, lifetime_scores, truth_mask
 from .planefit import PlaneFit, PlaneFitParams, planefit_flow
-from .spiking import SpikingFlow, SpikingFlowParams, build_network, spiking_flow
+from .spiking import SpikingFlow, SpikingFlowParams, build_network, default_thresholds, spiking_flow
 
 __all__ = ["FLOW_DTYPE", "FlowEstimator", "apply_thinning", "empty_flow", "has_flow",
            "PlaneFit", "PlaneFitParams", "planefit_flow", "Benosman", "BenosmanParams", "benosman_flow",
            "LucasKanade", "LucasKanadeParams", "lk_flow", "SpikingFlow", "SpikingFlowParams", "build_network",
-           "spiking_flow", "METHODS", "evaluate", "format_table", "make_estimator", "render_lifetime",
+           "spiking_flow", "default_thresholds", "METHODS", "evaluate", "format_table", "make_estimator", "render_lifetime",
            "lifetime_figure", "window_frame", "flow_errors", "flow_scores", "lifetime_scores", "truth_mask"]

@@ -36,6 +36,24 @@ METHODS = {
 }
 
 
+#: the simulated evaluation suite of docs/flow.md (240 x 180, scene seed 0): label -> (scene, parameters).
+#: The textured plane is the dead-leaves plane (sharp edges) at three speeds and directions; the smooth
+#: band-limited ``plane`` is there as the case local edge methods are not made for.
+SCENE_SUITE = {
+    "leaves_60px_0deg": ("leaves", {"motion": "translation", "speed": 60.0, "direction": 0.0, "duration": 0.3}),
+    "leaves_150px_30deg": ("leaves", {"motion": "translation", "speed": 150.0, "direction": 30.0, "duration": 0.3}),
+    "leaves_400px_135deg": ("leaves", {"motion": "translation", "speed": 400.0, "direction": 135.0, "duration": 0.3}),
+    "leaves_rotation": ("leaves", {"motion": "rotation", "omega": 1.5, "duration": 0.3}),
+    "leaves_loom": ("leaves", {"motion": "loom", "loom_rate": 1.0, "duration": 0.3}),
+    "pinwheel": ("pinwheel", {"omega": 2.0, "duration": 0.5}),
+    "disk": ("disk", {"duration": 0.5}),
+    "bars": ("bars", {"speed": 150.0, "duration": 0.5}),
+    "shapes_translation": ("shapes_translation", {"speed": 150.0, "duration": 0.5}),
+    "plane_smooth": ("plane", {"motion": "translation", "speed": 150.0, "direction": 30.0, "duration": 0.3,
+                               "width": 240, "height": 180}),
+}
+
+
 def make_estimator(name: str, width: int, height: int, **params):
     """A fresh stateful flow estimator by name (``METHODS``)."""
     try:
@@ -103,16 +121,17 @@ def gyro_truth(rec, width: int, height: int, f: float | None = None):
     return {"flow": model.event_flow(rec.events, rec.imu)}, info
 
 
-def time_estimator(make, events, repeats: int = 3):
+def time_estimator(make, events, repeats: int = 3, clock=time.perf_counter):
     """(flow rows, seconds per event): the median of ``repeats`` runs of a fresh estimator over the whole
-    stream, after a JIT warm-up on its first 2000 events (one core: the kernels are serial)."""
+    stream, after a JIT warm-up on its first 2000 events (one core: the kernels are serial). ``clock``:
+    wall time by default, ``time.process_time`` for the CPU time of the process."""
     make().process(events[: min(len(events), 2000)])
     times, out = [], None
     for _ in range(max(1, repeats)):
         est = make()
-        t0 = time.perf_counter()
+        t0 = clock()
         out = est.process(events)
-        times.append(time.perf_counter() - t0)
+        times.append(clock() - t0)
     return out, float(np.median(times)) / max(len(events), 1)
 
 

@@ -8,8 +8,10 @@ For each event ``e = (x, y, t, p)``, on the Surface of Active Events (SAE) of it
    the newer half (the ``N^2 // 2`` newest timestamps; at a tie, the first in raster order) is kept, plus
    ``e`` itself.
 2. **RANSAC.** ``iterations`` times: the plane through ``e`` and 2 random kept events; its inliers are the
-   points whose time lies within ``mu`` of the plane. The plane with most inliers wins; with fewer than
-   ``(1 - eps) N^2 / 2`` inliers (``e`` counted) the event is noise: no flow, lifetime 0.
+   points whose time lies within ``mu`` of the plane, or within ``mu_rel`` times the kept points' mean age
+   if that is larger (slow edges jitter more in absolute time); a draw that every point agrees with ends
+   the search. The plane with most inliers wins; with fewer than ``(1 - eps) N^2 / 2`` inliers (``e``
+   counted) the event is noise: no flow, lifetime 0.
 3. **Least squares** on the inliers. A plane through the current event cannot be written ``n . x = 1``
    (that form excludes planes through the origin, and ``e`` is the origin of the local coordinates), so we fit
    ``t = a x + b y + c`` (time as a function of position, ``c`` free: the fitted plane need not pass
@@ -28,8 +30,8 @@ For each event ``e = (x, y, t, p)``, on the Surface of Active Events (SAE) of it
    stream (``apply_thinning`` applies it), so that chunked output equals whole output.
 
 Units and values the paper leaves open are parameters (``PlaneFitParams``), chosen on the simulated scenes
-and swept in ``benchmarks/sweep_flow.py``: ``mu`` (time residual, us), ``eps``, ``iterations``, ``max_age``,
-``reg_rate``, ``max_speed``. The RANSAC samples come from a seeded xorshift generator whose state lives in the
+and swept in ``benchmarks/sweep_flow.py``: ``mu`` (time residual, us), ``mu_rel``, ``eps``, ``iterations``,
+``max_age``, ``reg_rate``, ``max_speed``. The RANSAC samples come from a seeded xorshift generator whose state lives in the
 estimator, so results are reproducible and do not depend on chunking.
 """
 from __future__ import annotations
@@ -132,6 +134,8 @@ def planefit_kernel(t, x, y, p, base, sae, grad, last_index, dies, rng, radius, 
                         cnt += 1
                 if cnt > best_in:
                     best_in, ba, bb = cnt, a, b
+                    if cnt > n:             # every point agrees: no better plane to find
+                        break
             if best_in >= min_inliers:
                 for m in range(n):
                     use[m] = abs(dts[m] - ba * dxs[m] - bb * dys[m]) <= mu_k

@@ -9,7 +9,7 @@ of ``S`` time bands ``(D_s, D_{s+1}]`` - a time-difference encoder (TDE) tuned t
 ``delta_k`` and to the speeds ``|delta_k| / D_{s+1} .. |delta_k| / D_s``:
 
     relay (IF)     one spike per pixel, polarity and time step (dt = 1 us) with an event.
-    latch (IF)     per (polarity, neighbour k, threshold s), threshold gate - 1/2, reset to the value 0:
+    latch (IF)     per (polarity, neighbour k, band edge D_s, s = 1..S), threshold gate - 1/2, reset to 0:
                    a *counter* of the neighbour's events of the last D_s: -1 from each spike of k (one step
                    late), +1 from the same spike delayed by D_s + one step (Delay in seconds), so its
                    membrane is minus the number of k's spikes in (t - D_s - dt, t - dt]. The centre's own
@@ -17,12 +17,12 @@ of ``S`` time bands ``(D_s, D_{s+1}]`` - a time-difference encoder (TDE) tuned t
                    within D_s"), and then the reset to 0 is the count itself, so nothing is lost. The gate is
                    taken back one step later (relay -> 1x1 conv -gate -> Delay 1 step), and a latch that
                    fired gets it back (latch -> 1x1 conv +gate, recurrent), as in the spiking corner network.
-    band (IF)      per (polarity, k, band s), threshold 1/2: +1 from latch (k, s), -1 from latch (k, s + 1)
-                   (band 0: +1 from the centre's relay, -1 from latch (k, 1)): fires at the centre's event
+    band (IF)      per (polarity, k, band s = 0..S-1), threshold 1/2: +1 from latch (k, D_s) (band 0: from the
+                   centre's relay), -1 from latch (k, D_{s+1}): fires at the centre's event
                    exactly when D_s < t - t_k <= D_{s+1}, t_k being k's last event before this time step.
                    These are the direction- and speed-selective units: ``N^2 - 1`` directions x ``S`` bands.
 
-The population read-out (``decode``) turns the band units that fired at an event into a flow vector: each
+The population read-out (in the kernel, per event) turns the band units that fired at an event into a flow vector: each
 active unit (k, s) says "the edge reached me about c_s = sqrt(D_s D_{s+1}) after it reached delta_k",
 i.e. a point (delta_k, -c_s) of the local time surface. Of the units, the newer half (smallest bands)
 is kept; a plane ``t = a x + b y + c`` through the event is chosen by RANSAC (seeded, as in ``planefit``)
@@ -271,6 +271,8 @@ def spiking_flow_kernel(t, x, y, p, times, offs, table, centres, keep, iteration
                         cnt += 1
                 if cnt > best_in:
                     best_in, ba, bb = cnt, a, bq
+                    if cnt > n:             # every point agrees: no better plane to find
+                        break
             if best_in >= min_units:
                 for m in range(n):
                     use[m] = abs(dts[m] - ba * dxs[m] - bb * dys[m]) <= mu_k
