@@ -109,7 +109,10 @@ def print_table(rows):
     from tasks.flow.harness import METHODS
     for m in sorted({r["method"] for r in rows}):
         cls, fixed = METHODS[m]
-        defaults = {**cls(8, 8).params.as_dict(), **fixed}
+        est = cls(8, 8, **fixed)
+        defaults = est.params.as_dict()
+        if m == "snn":                       # None = derived from n
+            defaults.update(keep=est.params.keep_units, min_units=est.params.min_agree)
         print(f"\n### {m}\n\n| parameter | value | AEE / AEE at default (mean) | density % | life<10ms % | inputs |")
         print("|---|---|---|---|---|---|")
         for param in GRID[m]:

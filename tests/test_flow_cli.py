@@ -101,3 +101,11 @@ def test_evaluate_rows_and_common_events():
     with pytest.raises(ValueError, match="reference"):
         evaluate("pinwheel", methods=("lk",), reference="both", duration=0.05)
     assert FLOW_DTYPE.names == ("vx", "vy", "lifetime", "cuts")
+
+
+def test_flow_eval_recording_with_imu_but_no_focal_length(capsys):
+    from conftest import data_file
+    path = data_file("inivation/dvxplorer.aedat4")           # IMU samples, no jAER header
+    assert main(["flow-eval", str(path), "--repeats", "1", "--methods", "planefit"]) == 0
+    out = capsys.readouterr().out
+    assert "no focal length" in out and "planefit" in out

@@ -56,6 +56,8 @@ def register(sub):
     p.add_argument("--reference", default="normal", choices=("normal", "full"),
                    help="score against the normal flow (default; what local methods measure) or the full flow")
     p.add_argument("--no-imu", action="store_true", help="ignore IMU samples (no gyro truth)")
+    p.add_argument("--focal-length", type=float, default=None,
+                   help="focal length in pixels for the gyro truth (default: the file header's, jAER)")
     p.add_argument("--json", action="store_true", help="print a JSON list of rows")
     _common(p)
     p.set_defaults(func=cmd_eval)
@@ -181,7 +183,7 @@ def cmd_eval(args):
         width, height = params.pop("width", args.width), params.pop("height", args.height)
         rows = evaluate(source, methods=names, width=width, height=height, seed=args.seed,
                         sensor=args.sensor, repeats=args.repeats, reference=args.reference, info=info,
-                        imu=not args.no_imu, **params)
+                        imu=not args.no_imu, focal_length=args.focal_length, **params)
     except TypeError as e:
         raise CLIError(f"bad parameter for scene {args.input}: {e}") from None
     if args.json:
@@ -194,7 +196,7 @@ def cmd_eval(args):
                   f"{rot.get('rotation_share_pct', float('nan')):.0f} % of the measured image speed: the camera also "
                   "translates, so read the angular error")
         elif truth is None:
-            print("no ground truth: speed and density only")
+            print(info.get("note", "no ground truth") + ": speed and density only")
         print(format_table(rows))
     return 0
 

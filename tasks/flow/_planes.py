@@ -160,6 +160,13 @@ def xorshift(state):
     return s
 
 
+@numba.njit(cache=True, inline="always")
+def random_below(state, n):
+    """A uniform integer in [0, n) from the generator's top 32 bits, by multiply-shift (Lemire 2019: no
+    division, unlike ``%``), as an int64."""
+    return np.int64(((xorshift(state) >> np.uint64(32)) * np.uint64(n)) >> np.uint64(32))
+
+
 def new_rng_state(seed: int) -> np.ndarray:
     s = np.uint64((int(seed) * 0x9E3779B97F4A7C15 + 0x2545F4914F6CDD1D) & 0xFFFFFFFFFFFFFFFF) or np.uint64(1)
     return np.array([s], np.uint64)

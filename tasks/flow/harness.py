@@ -63,11 +63,12 @@ def make_estimator(name: str, width: int, height: int, **params):
     return cls(width, height, **{**fixed, **params})
 
 
-def load_input(source, width=None, height=None, seed: int = 0, sensor="ideal", imu: bool = True, **scene_params):
+def load_input(source, width=None, height=None, seed: int = 0, sensor="ideal", imu: bool = True,
+               focal_length: float | None = None, **scene_params):
     """``(events, width, height, truth or None, label, info)``: truth is a dict of per-event arrays
     (``flow``, ``normal_flow``, ``lifetime`` for scenes; ``flow`` from the gyro for recordings with IMU
-    samples when ``imu``); ``info`` says where it came from (the gyro model and how much of the motion it
-    explains, for real data)."""
+    samples when ``imu``, with the header's focal length or ``focal_length`` px); ``info`` says where it
+    came from (the gyro model and how much of the motion it explains, for real data)."""
     from encoders import scenes
 
     if isinstance(source, scenes.Scene):
@@ -93,7 +94,12 @@ def load_input(source, width=None, height=None, seed: int = 0, sensor="ideal", i
         h = h or int(ev["y"].max()) + 1
     truth, info = None, {}
     if imu and rec.imu is not None and len(rec.imu) >= 2 and len(ev):
-        truth, info = gyro_truth(rec, w, h)
+        from .imu import header_focal_length_px
+        if focal_length or header_focal_length_px(rec):
+            truth, info = gyro_truth(rec, w, h, f=focal_length)
+        else:
+            info = {"truth": None, "note": f"{label}: IMU samples but no focal length (give focal_length): "
+                                           "no gyro truth"}
     return ev, w, h, truth, label, info
 
 
@@ -137,7 +143,8 @@ def time_estimator(make, events, repeats: int = 3, clock=time.perf_counter):
 
 def evaluate(source, methods=tuple(METHODS), width=None, height=None, seed: int = 0, sensor="ideal",
              repeats: int = 3, method_params: dict | None = None, reference: str = "normal", truth=None,
-             flows: dict | None = None, info: dict | None = None, imu: bool = True, **scene_params) -> list[dict]:
+             flows: dict | None = None, info: dict | None = None, imu: bool = True,
+             focal_length: float | None = None, **scene_params) -> list[dict]:
     """One row per method: ``method, aee, angular_error_deg, outlier_pct, density_pct,
     lifetime_within_10ms_pct, events_per_s`` and extras (``aee_1px``, medians, ``aee_full``, lifetime within
     1 / 5 ms, ``aee_common`` = AEE over the events every listed method gave a flow for, counts,
@@ -148,7 +155,7 @@ def evaluate(source, methods=tuple(METHODS), width=None, height=None, seed: int 
     if reference not in ("normal", "full"):
         raise ValueError("reference must be 'normal' or 'full'")
     events, w, h, src_truth, label, src_info = load_input(source, width, height, seed=seed, sensor=sensor, imu=imu,
-                                                          **scene_params)
+                                                          focal_length=focal_length, **scene_params)
     truth = src_truth if truth is None else truth
     if info is not None:
         info.update(src_info, input=label, events=int(len(events)), width=w, height=h)

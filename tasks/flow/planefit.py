@@ -42,7 +42,7 @@ from dataclasses import asdict, dataclass
 import numba
 import numpy as np
 
-from ._planes import backward_neighbour, fit_plane, flow_from_gradient, gather, keep_newest, new_rng_state, xorshift
+from ._planes import backward_neighbour, fit_plane, flow_from_gradient, gather, keep_newest, new_rng_state, random_below
 from .base import NEVER, FlowEstimator
 
 
@@ -119,8 +119,8 @@ def planefit_kernel(t, x, y, p, base, sae, grad, last_index, dies, rng, radius, 
             best_in = 0
             ba = bb = 0.0
             for _ in range(iterations):
-                i = np.int64(xorshift(rng) % np.uint64(n))
-                j = np.int64(xorshift(rng) % np.uint64(n - 1))
+                i = random_below(rng, n)
+                j = random_below(rng, n - 1)
                 if j >= i:
                     j += 1
                 det = dxs[i] * dys[j] - dxs[j] * dys[i]

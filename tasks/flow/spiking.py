@@ -44,7 +44,7 @@ from dataclasses import asdict, dataclass, field
 import numba
 import numpy as np
 
-from ._planes import fit_plane, keep_newest, new_rng_state, xorshift
+from ._planes import fit_plane, keep_newest, new_rng_state, random_below
 from .base import NEVER, FlowEstimator
 
 NO_BAND = -1
@@ -209,6 +209,12 @@ def spiking_flow_kernel(t, x, y, p, times, offs, table, centres, keep, iteration
     Returns the number of flows."""
     h, w = times.shape[1], times.shape[2]
     nk = offs.shape[0]
+    reach = 0
+    flat_off = np.empty(nk, np.int64)          # neighbour offsets in the flat times array (interior pixels)
+    for j in range(nk):
+        reach = max(reach, abs(offs[j, 0]), abs(offs[j, 1]))
+        flat_off[j] = (offs[j, 1] * w + offs[j, 0]) * 2
+    flat = times.reshape(-1)
     max_age = table.shape[0] - 1
     dxs = np.empty(nk + 1)
     dys = np.empty(nk + 1)
@@ -226,16 +232,25 @@ def spiking_flow_kernel(t, x, y, p, times, offs, table, centres, keep, iteration
             times[pol, ey, ex, 1] = times[pol, ey, ex, 0]
             times[pol, ey, ex, 0] = te
         n = 0
+        interior = reach <= ex < w - reach and reach <= ey < h - reach
+        base = ((pol * h + ey) * w + ex) * 2
         for j in range(nk):
-            qx, qy = ex + offs[j, 0], ey + offs[j, 1]
             b = NO_BAND
-            if 0 <= qx < w and 0 <= qy < h:
-                tq = times[pol, qy, qx, 0]
+            if interior:                      # no bounds to check: one flat load
+                q = base + flat_off[j]
+                tq = flat[q]
                 if tq == te:
-                    tq = times[pol, qy, qx, 1]
-                age = te - tq
-                if age <= max_age:
-                    b = table[age]
+                    tq = flat[q + 1]
+            else:
+                qx, qy = ex + offs[j, 0], ey + offs[j, 1]
+                tq = NEVER
+                if 0 <= qx < w and 0 <= qy < h:
+                    tq = times[pol, qy, qx, 0]
+                    if tq == te:
+                        tq = times[pol, qy, qx, 1]
+            age = te - tq
+            if age <= max_age:
+                b = table[age]
             if record:
                 bands_out[k, j] = b
             if b != NO_BAND:
@@ -256,8 +271,8 @@ def spiking_flow_kernel(t, x, y, p, times, offs, table, centres, keep, iteration
             best_in = 0
             ba = bb = 0.0
             for _ in range(iterations):
-                i = np.int64(xorshift(rng) % np.uint64(n))
-                j = np.int64(xorshift(rng) % np.uint64(n - 1))
+                i = random_below(rng, n)
+                j = random_below(rng, n - 1)
                 if j >= i:
                     j += 1
                 det = dxs[i] * dys[j] - dxs[j] * dys[i]
