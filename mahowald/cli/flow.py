@@ -191,10 +191,15 @@ def cmd_eval(args):
     else:
         truth = info.get("truth")
         if truth == "gyro":
-            rot = info.get("rotation_bias_free", {})
-            print(f"truth: gyro flow (f = {info['gyro_model']['f']:.1f} px); the gyro's rotation alone explains "
-                  f"{rot.get('rotation_share_pct', float('nan')):.0f} % of the measured image speed: the camera also "
-                  "translates, so read the angular error")
+            rot, pan, gm = info.get("rotation", {}), info.get("pan_rate_fit", {}), info["gyro_model"]
+            print(f"truth: gyro flow (f = {gm['f']:.1f} px; IMU signs {tuple(gm['signs'])}, bias "
+                  f"{', '.join(f'{b:.2f}' for b in gm['bias_dps'])} deg/s by contrast maximisation); image motion "
+                  f"{rot.get('measured_speed_px_s', float('nan')):.1f} px/s, rotation "
+                  f"{rot.get('rotation_speed_px_s', float('nan')):.1f} px/s")
+            if pan:
+                print(f"  the image speed follows the pan rate (r = {pan['corr_vx_pan_rate']:.2f}, "
+                      f"{abs(pan['slope_px_per_rad']):.0f} px/rad) up to {abs(pan['offset_px_s']):.1f} px/s "
+                      "that translation (or gyro bias) must explain: compare the angular errors")
         elif truth is None:
             print(info.get("note", "no ground truth") + ": speed and density only")
         print(format_table(rows))

@@ -54,12 +54,13 @@ def flow_arrows(events, flow, t, width: int, height: int, window_us: int = 10_00
             cv2.arrowedLine(img, (int(x0), int(y0)), (int(x0 + dx), int(y0 + dy)), tuple(int(v) for v in c), 1,
                             cv2.LINE_AA, tipLength=0.3)
     wheel = _wheel(48)
-    img = cv2.copyMakeBorder(img, 22, 0, 0, 0, cv2.BORDER_CONSTANT, value=(255, 255, 255))
-    img[26:74, -52:-4] = wheel
-    head = (f"{title}  t = {t / 1e6:.4f} s, events of the last {window_us / 1000:g} ms; arrow = flow x "
-            f"{arrow_s * 1000:g} ms").strip()
-    cv2.putText(img, head, (4, 15), cv2.FONT_HERSHEY_SIMPLEX, 0.42, (0, 0, 0), 1, cv2.LINE_AA)
-    cv2.putText(img, "direction", (img.shape[1] - 66, 86), cv2.FONT_HERSHEY_SIMPLEX, 0.35, (0, 0, 0), 1, cv2.LINE_AA)
+    img = cv2.copyMakeBorder(img, 36, 0, 0, 0, cv2.BORDER_CONSTANT, value=(255, 255, 255))
+    img[40:88, -52:-4] = wheel
+    lines = (f"{title}  t = {t / 1e6:.4f} s".strip(),
+             f"events of the last {window_us / 1000:g} ms; arrow = flow x {arrow_s * 1000:g} ms")
+    for i, line in enumerate(lines):
+        cv2.putText(img, line, (4, 14 + 15 * i), cv2.FONT_HERSHEY_SIMPLEX, 0.42, (0, 0, 0), 1, cv2.LINE_AA)
+    cv2.putText(img, "direction", (img.shape[1] - 66, 100), cv2.FONT_HERSHEY_SIMPLEX, 0.35, (0, 0, 0), 1, cv2.LINE_AA)
     return img
 
 
