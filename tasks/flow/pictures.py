@@ -71,7 +71,7 @@ def write_png(path, rgb) -> str:
     import cv2
     path = os.fspath(path)
     tmp = path + ".tmp.png"
-    if not cv2.imwrite(tmp, np.ascontiguousarray(rgb[:, :, ::-1])):
+    if not cv2.imwrite(tmp, np.ascontiguousarray(rgb[:, :, ::-1]), [cv2.IMWRITE_PNG_COMPRESSION, 9]):
         raise OSError(f"{path}: could not write PNG")
     os.replace(tmp, path)
     return path
