@@ -82,7 +82,7 @@ def test_flow_eval_table_and_errors(tmp_path, capsys):
     assert "bad parameter" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["flow", "bars", "--window", "fast"])
-    assert "not a time" in capsys.readouterr().err
+    assert "not a duration" in capsys.readouterr().err
     # a file without ground truth: speed and density only
     p = tmp_path / "e.npy"
     ev = scenes.get("bars", width=64, height=48, duration=0.05).events().read().events

@@ -15,8 +15,11 @@ docs/formats-inivation.md):
   polarity bit 11 (1 = ON), bit 10 = external-input special event. APS: bits 10-11 readout (0 reset,
   1 signal), ADC value bits 0-9, x/y as DVS. IMU (``IMUSample``): ``addr & 0x80000C00 == 0x80000C00``,
   code bits 28-30 (0..6 = ax, ay, az, temp, gx, gy, gz), int16 sample bits 12-27, seven words per sample.
-  The y address has a bottom-left origin (SensorsINI's aedat4to2 writes ``raw_y = height-1-y`` from
-  top-left DV data and keeps x), so ``y = height - 1 - raw_y`` and ``x = raw_x``.
+  Orientation as jAER's ``DavisBaseCamera.DavisEventExtractor`` (which wrote these files) has it: a DVS
+  event is at ``x = sizeX - 1 - raw_x``, an APS sample at ``x = raw_x`` (the two column counters run in
+  opposite directions; jAER draws both into one picture), and y counts from the bottom in both. In the
+  top-left frame: DVS ``x = width - 1 - raw_x``, APS ``x = raw_x``, ``y = height - 1 - raw_y``. tonic's
+  ``read_davis_346`` agrees. The evidence is in docs/formats-inivation.md.
 
 IMU scaling is jAER's ``IMUSample`` with its camera-frame signs (ax, gx and gz negated), temperature
 raw/340 + 35 C. The full-scale ranges come from the header's ``ImuAccelScale`` / ``ImuGyroScale``
@@ -35,8 +38,7 @@ import re
 
 import numpy as np
 
-import numba
-
+from ..codecs.jaer import decode_kernel as _decode_kernel
 from ..events import EVENT_DTYPE
 from ..recording import IMU_DTYPE, TRIGGER_DTYPE, Frame
 from . import register_reader
@@ -60,63 +62,6 @@ GYRO_LSB_PER_DPS = {"250": 131.0, "500": 65.5, "1000": 32.8, "2000": 16.4}
 DEFAULT_ACCEL_FS, DEFAULT_GYRO_FS = "4", "500"
 TEMP_C_PER_LSB, TEMP_OFFSET_C = 1.0 / 340, 35.0
 TRIGGER_EXTERNAL = 0  # TRIGGER_DTYPE.kind for a jAER external input / sync special event (value: raw address)
-
-
-@numba.njit(cache=True, nogil=True)
-def _bswap(v):
-    return ((v & 0xFF) << 24) | ((v & 0xFF00) << 8) | ((v >> 8) & 0xFF00) | ((v >> 24) & 0xFF)
-
-
-@numba.njit(cache=True, nogil=True)
-def _decode_kernel(words, family, width, height, ev, other_a, other_t, state, counts):
-    """One pass over big-endian (address, timestamp) records: unwrap time, write polarity events to
-    ``ev`` (top-left origin), pass every other word (special / IMU / APS) on in ``other_a/t``.
-    family 0 = DVS128, 1 = DAVIS. Returns (events, other words)."""
-    n = min(words.shape[0] // 2, ev.shape[0], other_a.shape[0])
-    last, offset, have = state[0], state[1], state[2]
-    ne = 0
-    no = 0
-    for i in range(n):
-        a = np.int64(_bswap(np.int64(words[2 * i])))
-        traw = np.int64(_bswap(np.int64(words[2 * i + 1])))
-        if have:
-            d = traw - last
-            if d < -2147483648:      # 32-bit counter wrapped
-                offset += 4294967296
-                counts[2] += 1
-            elif d < 0:
-                counts[1] += 1
-        last = traw
-        have = 1
-        t = traw + offset
-        if family == 0:
-            if (a & 0x8000) != 0 or a >= 65536:
-                other_a[no] = a
-                other_t[no] = t
-                no += 1
-                continue
-            x = 127 - ((a >> 1) & 0x7F)
-            y = 127 - ((a >> 8) & 0x7F)
-            p = 1 - (a & 1)
-        else:
-            if (a >> 31) != 0 or ((a >> 10) & 1) != 0:
-                other_a[no] = a
-                other_t[no] = t
-                no += 1
-                continue
-            x = (a >> 12) & 0x3FF
-            y = height - 1 - ((a >> 22) & 0x1FF)
-            p = (a >> 11) & 1
-        if x >= width or y < 0 or y >= height:
-            counts[0] += 1
-            continue
-        ev[ne].t = t
-        ev[ne].x = x
-        ev[ne].y = y
-        ev[ne].p = p
-        ne += 1
-    state[0], state[1], state[2] = last, offset, have
-    return ne, no
 
 
 _HEADER_RE = re.compile(rb"(?:#[^\n]*\n)*")
@@ -154,6 +99,10 @@ def detect_camera(lines):
 class Aedat2Reader(Reader):
     """Options: ``camera`` ("DVS128", "DAVIS240", "DAVIS346", ...) overrides detection from the header
     (without a usable header line, addresses above 16 bits mean DAVIS240 geometry, else DVS128)."""
+    description = "a jAER AEDAT 2.0 file"
+    magic = (b"#!AER-DAT2", b"#!AER-DAT1")
+    needs_signature = True
+    container_keys = frozenset({"aedat_version", "header", "time_backsteps", "time_wraps", "imu_full_scale"})
     name = "aedat2"
     extensions = (".aedat", ".aedat2")
     block_events = 1 << 20
@@ -196,9 +145,8 @@ class Aedat2Reader(Reader):
         self._gyro_scale = 1.0 / GYRO_LSB_PER_DPS[gyr]
 
     @classmethod
-    def sniff(cls, head, path):
-        return head.startswith((b"#!AER-DAT2", b"#!AER-DAT1")) or (
-            head.startswith(b"#") and not head.startswith(b"#!AER-DAT"))
+    def sniff(cls, head, path):   # also old jAER files whose header has no version line
+        return cls.claims(head) or (head.startswith(b"#") and not head.startswith(b"#!AER-DAT"))
 
     def _guess_camera(self):
         self._f.seek(self.data_start)
@@ -224,7 +172,8 @@ class Aedat2Reader(Reader):
             buf = self._f.read(step)
             whole = len(buf) // self.record * self.record
             if whole < len(buf):
-                self.skipped["truncated_record"] += 1
+                self.cut(len(buf) - whole, f"file ends inside a {self.record}-byte record",
+                         self._f.tell() - (len(buf) - whole))
                 buf = buf[:whole]
             if not buf:
                 break

@@ -6,7 +6,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import re
 
 import numpy as np
 from tqdm import tqdm
@@ -14,25 +13,10 @@ from tqdm import tqdm
 import encoders
 
 from . import CLIError
+from ._args import add_format, add_seed, positive_duration
 
 JSON_KEYS = ("method", "aee", "angular_error_deg", "outlier_pct", "density_pct", "lifetime_within_10ms_pct",
              "events_per_s")
-
-
-def _seconds(text: str) -> float:
-    """A time in seconds: a number, or a number with a unit suffix (s, ms, us)."""
-    m = re.fullmatch(r"\s*([0-9]*\.?[0-9]+(?:[eE][+-]?[0-9]+)?)\s*(s|ms|us)?\s*", str(text))
-    if not m:
-        raise ValueError(f"not a time: {text!r} (give seconds, or a number with s / ms / us)")
-    return float(m.group(1)) * {"s": 1.0, "ms": 1e-3, "us": 1e-6, None: 1.0}[m.group(2)]
-
-
-def _time_arg(text):
-    import argparse
-    try:
-        return _seconds(text)
-    except ValueError as e:
-        raise argparse.ArgumentTypeError(str(e)) from None
 
 
 def register(sub):
@@ -44,7 +28,7 @@ def register(sub):
     p.add_argument("--method", default="snn", choices=list(METHODS))
     p.add_argument("--out", default=None, help="output folder")
     p.add_argument("--frames", type=int, default=4, help="pictures to draw (default 4)")
-    p.add_argument("--window", type=_time_arg, default=0.01,
+    p.add_argument("--window", type=positive_duration, default=0.01,
                    help="events per arrow picture: the last WINDOW (seconds, or 10ms / 250us; default 10ms)")
     _common(p)
     p.set_defaults(func=cmd_flow)
@@ -64,12 +48,12 @@ def register(sub):
 
 
 def _common(p):
-    p.add_argument("--format", default=None, help="force the reader by name")
+    add_format(p)
     p.add_argument("--width", type=int, default=None, help="sensor width when the file does not say")
     p.add_argument("--height", type=int, default=None, help="sensor height when the file does not say")
-    p.add_argument("--seed", type=int, default=0, help="scene: sensor noise seed")
+    add_seed(p, "a scene's sensor mismatch and noise")
     p.add_argument("--sensor", default="ideal", help="scene: sensor preset (ideal, davis240, ...)")
-    p.add_argument("--duration", type=_time_arg, default=None, help="scene: duration (seconds, or 300ms)")
+    p.add_argument("--duration", type=positive_duration, default=None, help="scene: duration (seconds, or 300ms)")
     p.add_argument("--param", action="append", default=[], metavar="KEY=VALUE",
                    help="scene parameter (JSON value), repeatable, e.g. --param motion='\"rotation\"'")
 
@@ -118,12 +102,11 @@ def cmd_flow(args):
     stream, w, h, label = _open(args)
     est = make_estimator(args.method, w, h)
     bar = tqdm(unit="ev", unit_scale=True, disable=None, desc=f"flow ({args.method})")
-    writer = tmp = None
+    writer = None
     if args.out:
         os.makedirs(args.out, exist_ok=True)
-        path = os.path.join(args.out, "flow.mcap")
-        tmp = path + ".part"
-        writer = FlowMcapWriter(tmp, w, h, meta={"flow_method": args.method, "source": label})
+        path = os.path.join(args.out, "flow.mcap")     # written as flow.mcap.partial, renamed on close
+        writer = FlowMcapWriter(path, w, h, meta={"flow_method": args.method, "source": label})
     keep_ev, keep_fl = [], []
     try:
         for chunk in stream:
@@ -133,16 +116,19 @@ def cmd_flow(args):
                 writer.write(chunk, {args.method: fl})
                 keep_ev.append(chunk)
                 keep_fl.append(fl)
+    except BaseException:
+        if writer is not None:
+            writer.abort()            # nothing half-written is left under flow.mcap
+        raise
     finally:
         bar.close()
-        if writer is not None:
-            writer.close()
+    if writer is not None:
+        writer.close()
     n, nf = est.events_in, est.flows_out
     print(f"{args.method}: {n:,} events, {nf:,} with a flow ({100.0 * nf / max(n, 1):.1f} %)", end="")
     if writer is None:
         print()
         return 0
-    os.replace(tmp, path)
     files = [path]
     if keep_ev:
         ev = np.concatenate(keep_ev)

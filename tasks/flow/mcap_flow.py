@@ -136,13 +136,21 @@ class FlowMcapWriter:
                 self._seq[name] += 1
 
     def close(self):
+        """Finish the file (it appears under its name only now)."""
         self._w.close()
+
+    def abort(self):
+        """Give up: remove the partial file, leave nothing under the target name."""
+        self._w.abort()
 
     def __enter__(self):
         return self
 
-    def __exit__(self, *exc):
-        self.close()
+    def __exit__(self, exc_type, exc, tb):
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
 
 
 def read_flow(path, topic: str) -> tuple[np.ndarray, np.ndarray]:

@@ -65,13 +65,16 @@ def flow_arrows(events, flow, t, width: int, height: int, window_us: int = 10_00
 
 
 def write_png(path, rgb) -> str:
-    """Write an RGB uint8 picture as PNG (atomically: a temporary file renamed into place)."""
+    """Write an RGB uint8 picture as PNG, atomically (``encoders``' ``<name>.partial``, renamed when whole)."""
     import os
 
     import cv2
+
+    from encoders._atomic import atomic_output
     path = os.fspath(path)
-    tmp = path + ".tmp.png"
-    if not cv2.imwrite(tmp, np.ascontiguousarray(rgb[:, :, ::-1]), [cv2.IMWRITE_PNG_COMPRESSION, 9]):
-        raise OSError(f"{path}: could not write PNG")
-    os.replace(tmp, path)
+    ok, buf = cv2.imencode(".png", np.ascontiguousarray(rgb[:, :, ::-1]), [cv2.IMWRITE_PNG_COMPRESSION, 9])
+    if not ok:
+        raise OSError(f"{path}: could not encode PNG")
+    with atomic_output(path) as tmp, open(tmp, "wb") as f:
+        f.write(buf.tobytes())
     return path
