@@ -88,9 +88,12 @@ def test_davis_gyro_truth_and_a_mirrored_x_axis(davis):
     np.testing.assert_allclose(model_m.bias_dps[:2], model.bias_dps[:2], atol=0.3)
     a, b = model.event_flow(rec.events, rec.imu), model_m.event_flow(mir, rec.imu)
     np.testing.assert_allclose(np.median(b[:, 0]), -np.median(a[:, 0]), rtol=0.1)
-    # the camera pans left-to-right: the image moves left at ~25 px/s, and the pan rate explains it
+    # the camera pans: the image moves horizontally at ~25 px/s (its sign depends on the reader's x
+    # orientation), and the pan rate explains it
     mot = I.global_motion(rec.events, 240, 180)
-    assert -32 < np.median(mot[:, 1]) < -18 and abs(np.median(mot[:, 2])) < 3
+    assert 18 < abs(np.median(mot[:, 1])) < 32 and abs(np.median(mot[:, 2])) < 3
+    mot_m = I.global_motion(mir, 240, 180)
+    np.testing.assert_allclose(np.median(mot_m[:, 1]), -np.median(mot[:, 1]), atol=1.0)
     r = I.rotation_report(model, rec.imu, mot)
     assert 80 < r["rotation_share_pct"] < 120 and r["angle_rotation_vs_measured_deg"] < 15
 
