@@ -109,3 +109,33 @@ def test_flow_eval_recording_with_imu_but_no_focal_length(capsys):
     assert main(["flow-eval", str(path), "--repeats", "1", "--methods", "planefit"]) == 0
     out = capsys.readouterr().out
     assert "no focal length" in out and "planefit" in out
+
+
+def test_flow_failing_mid_stream_leaves_no_mcap(tmp_path, monkeypatch, capsys):
+    # the estimator fails on the second chunk: the error propagates and flow.mcap never appears, partial or not
+    from tasks.flow.planefit import PlaneFit
+    calls = {"n": 0}
+    real = PlaneFit.process
+
+    def failing(self, chunk):
+        calls["n"] += 1
+        if calls["n"] == 2:
+            raise RuntimeError("boom")
+        return real(self, chunk)
+
+    monkeypatch.setattr(PlaneFit, "process", failing)
+    import mahowald.cli.flow as cli_flow
+    real_open = cli_flow._open
+
+    def small_chunks(args):
+        stream, w, h, label = real_open(args)
+        rec = stream.read()
+        return encoders.EventStream.from_recording(rec, chunk_events=500), w, h, label
+
+    monkeypatch.setattr(cli_flow, "_open", small_chunks)
+    out = tmp_path / "out"
+    with pytest.raises(RuntimeError, match="boom"):
+        main(["flow", "bars", "--duration", "50ms", "--param", "width=48", "--param", "height=36",
+              "--method", "planefit", "--out", str(out)])
+    assert calls["n"] == 2
+    assert list(out.iterdir()) == []
