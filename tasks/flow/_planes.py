@@ -88,6 +88,58 @@ def keep_newest(n, keep, dxs, dys, dts, scratch):
 
 
 @numba.njit(cache=True, inline="always")
+def inlier_band(n, dts, mu, mu_rel):
+    """The RANSAC inlier distance (us) for ``n`` kept points: ``mu``, or ``mu_rel`` times their mean age
+    (``-dts``) where that is larger - slow edges jitter more in absolute time."""
+    if mu_rel <= 0.0 or n <= 0:
+        return mu
+    age = 0.0
+    for m in range(n):
+        age -= dts[m]
+    return max(mu, mu_rel * age / n)
+
+
+@numba.njit(cache=True, inline="always")
+def ransac_through_origin(n, dxs, dys, dts, iterations, mu_k, rng):
+    """RANSAC over planes ``t = a x + b y`` through the event (the origin) and 2 of the ``n`` points drawn
+    from ``rng`` (seeded xorshift); a point is an inlier within ``mu_k`` us. Returns ``(inliers, a, b)`` of
+    the best draw, the event counted; a draw every point agrees with ends the search. ``n >= 2``."""
+    best_in = 0
+    ba = bb = 0.0
+    for _ in range(iterations):
+        i = random_below(rng, n)
+        j = random_below(rng, n - 1)
+        if j >= i:
+            j += 1
+        det = dxs[i] * dys[j] - dxs[j] * dys[i]
+        if det == 0.0:
+            continue
+        a = (dts[i] * dys[j] - dts[j] * dys[i]) / det
+        b = (dxs[i] * dts[j] - dxs[j] * dts[i]) / det
+        cnt = 1
+        for m in range(n):
+            if abs(dts[m] - a * dxs[m] - b * dys[m]) <= mu_k:
+                cnt += 1
+        if cnt > best_in:
+            best_in, ba, bb = cnt, a, b
+            if cnt > n:             # every point agrees: no better plane to find
+                break
+    return best_in, ba, bb
+
+
+@numba.njit(cache=True, inline="always")
+def mark_inliers_and_origin(n, dxs, dys, dts, a, b, mu_k, use):
+    """``use[m]`` for the ``n`` points within ``mu_k`` of the plane ``(a, b)``; appends the event itself
+    (the origin) as point ``n``, used. The least-squares fit then runs over ``n + 1`` points."""
+    for m in range(n):
+        use[m] = abs(dts[m] - a * dxs[m] - b * dys[m]) <= mu_k
+    dxs[n] = 0.0
+    dys[n] = 0.0
+    dts[n] = 0.0
+    use[n] = True
+
+
+@numba.njit(cache=True, inline="always")
 def fit_plane(n, dxs, dys, dts, use, lam, ga, gb, res):
     """Least squares ``t = a x + b y + c`` over the points ``i < n`` with ``use[i]``, plus ``lam * |(a, b) -
     (ga, gb)|^2`` (a prior on the gradient; lam = 0: plain least squares). Writes (a, b, c) into ``res``;

@@ -42,7 +42,8 @@ from dataclasses import asdict, dataclass
 import numba
 import numpy as np
 
-from ._planes import backward_neighbour, fit_plane, flow_from_gradient, gather, keep_newest, new_rng_state, random_below
+from ._planes import (backward_neighbour, fit_plane, flow_from_gradient, gather, inlier_band, keep_newest,
+                      mark_inliers_and_origin, new_rng_state, ransac_through_origin)
 from .base import NEVER, FlowEstimator
 
 
@@ -85,6 +86,27 @@ class PlaneFitParams:
         return int(math.ceil((1.0 - self.eps) * self.n * self.n / 2.0 - 1e-9))
 
 
+@numba.njit(cache=True, inline="always")
+def velocity_prior(sae, grad, pol, ex, ey, te, a, b, max_age, reg_rate):
+    """The constant-velocity prior of the regulariser for an event at (ex, ey, te) whose RANSAC plane has
+    gradient (a, b): the gradient ``g_q`` last fitted at the neighbour ``q`` against the flow predicts the
+    event's time ``t_q + g_q . (p - q)``; returns ``(lambda(dt_err), g_q)`` with ``lambda = 9 + 100
+    exp(-reg_rate |t - t_pred|)``, or weight 0 where ``q`` is off the sensor, older than ``max_age`` or has
+    no fit."""
+    g2 = a * a + b * b
+    if not g2 > 0.0:
+        return 0.0, 0.0, 0.0
+    h, w = sae.shape[1], sae.shape[2]
+    ox, oy = backward_neighbour(a / g2, b / g2)
+    qx, qy = ex + ox, ey + oy
+    if not (0 <= qx < w and 0 <= qy < h) or not math.isfinite(grad[pol, qy, qx, 0]) \
+            or te - sae[pol, qy, qx] > max_age:
+        return 0.0, 0.0, 0.0
+    ga, gb = grad[pol, qy, qx, 0], grad[pol, qy, qx, 1]
+    t_pred = sae[pol, qy, qx] - ga * ox - gb * oy
+    return 9.0 + 100.0 * math.exp(-reg_rate * abs(te - t_pred)), ga, gb
+
+
 @numba.njit(cache=True)
 def planefit_kernel(t, x, y, p, base, sae, grad, last_index, dies, rng, radius, keep, iterations, mu, mu_rel,
                     min_inliers, regularize, reg_rate, thin, max_age, min_gradient, vx, vy, life, cuts):
@@ -108,53 +130,13 @@ def planefit_kernel(t, x, y, p, base, sae, grad, last_index, dies, rng, radius, 
         n = gather(sae, pol, ex, ey, te, radius, max_age, dxs, dys, dts)
         n = keep_newest(n, keep, dxs, dys, dts, scratch)
         ok = False
-        mu_k = mu
-        if mu_rel > 0.0 and n > 0:          # the inlier distance grows with the window's time scale
-            age = 0.0
-            for m in range(n):
-                age -= dts[m]
-            mu_k = max(mu, mu_rel * age / n)
+        mu_k = inlier_band(n, dts, mu, mu_rel)
         if n >= 2 and n + 1 >= min_inliers:
-            # RANSAC: planes through e (the origin) and two kept points
-            best_in = 0
-            ba = bb = 0.0
-            for _ in range(iterations):
-                i = random_below(rng, n)
-                j = random_below(rng, n - 1)
-                if j >= i:
-                    j += 1
-                det = dxs[i] * dys[j] - dxs[j] * dys[i]
-                if det == 0.0:
-                    continue
-                a = (dts[i] * dys[j] - dts[j] * dys[i]) / det
-                b = (dxs[i] * dts[j] - dxs[j] * dts[i]) / det
-                cnt = 1
-                for m in range(n):
-                    if abs(dts[m] - a * dxs[m] - b * dys[m]) <= mu_k:
-                        cnt += 1
-                if cnt > best_in:
-                    best_in, ba, bb = cnt, a, b
-                    if cnt > n:             # every point agrees: no better plane to find
-                        break
+            best_in, ba, bb = ransac_through_origin(n, dxs, dys, dts, iterations, mu_k, rng)
             if best_in >= min_inliers:
-                for m in range(n):
-                    use[m] = abs(dts[m] - ba * dxs[m] - bb * dys[m]) <= mu_k
-                dxs[n] = 0.0
-                dys[n] = 0.0
-                dts[n] = 0.0
-                use[n] = True
-                lam = 0.0
-                ga = gb = 0.0
-                if regularize:
-                    g2 = ba * ba + bb * bb
-                    if g2 > 0.0:
-                        ox, oy = backward_neighbour(ba / g2, bb / g2)
-                        qx, qy = ex + ox, ey + oy
-                        if 0 <= qx < w and 0 <= qy < h and math.isfinite(grad[pol, qy, qx, 0]) \
-                                and te - sae[pol, qy, qx] <= max_age:
-                            ga, gb = grad[pol, qy, qx, 0], grad[pol, qy, qx, 1]
-                            t_pred = sae[pol, qy, qx] - ga * ox - gb * oy
-                            lam = 9.0 + 100.0 * math.exp(-reg_rate * abs(te - t_pred))
+                mark_inliers_and_origin(n, dxs, dys, dts, ba, bb, mu_k, use)
+                lam, ga, gb = (velocity_prior(sae, grad, pol, ex, ey, te, ba, bb, max_age, reg_rate)
+                               if regularize else (0.0, 0.0, 0.0))
                 if fit_plane(n + 1, dxs, dys, dts, use, lam, ga, gb, res):
                     ok = flow_from_gradient(res[0], res[1], min_gradient, k, vx, vy, life)
         if ok:

@@ -44,7 +44,7 @@ from dataclasses import asdict, dataclass, field
 import numba
 import numpy as np
 
-from ._planes import fit_plane, keep_newest, new_rng_state, random_below
+from ._planes import fit_plane, inlier_band, keep_newest, mark_inliers_and_origin, new_rng_state, ransac_through_origin
 from .base import NEVER, FlowEstimator
 
 NO_BAND = -1
@@ -200,6 +200,28 @@ def band_table(edges: np.ndarray) -> np.ndarray:
     return tab
 
 
+@numba.njit(cache=True, inline="always")
+def pooled_gradient(grad, grad_t, pol, ex, ey, te, horizon):
+    """The region read-out: the mean of the gradients decoded in the 3 x 3 neighbourhood of (ex, ey) on
+    polarity ``pol`` within ``horizon`` us of ``te`` (the event's own, just stored, included)."""
+    h, w = grad.shape[1], grad.shape[2]
+    sa = sb = 0.0
+    cnt = 0
+    for dy in range(-1, 2):
+        yy = ey + dy
+        if yy < 0 or yy >= h:
+            continue
+        for dx in range(-1, 2):
+            xx = ex + dx
+            if xx < 0 or xx >= w:
+                continue
+            if math.isfinite(grad[pol, yy, xx, 0]) and te - grad_t[pol, yy, xx] <= horizon:
+                sa += grad[pol, yy, xx, 0]
+                sb += grad[pol, yy, xx, 1]
+                cnt += 1
+    return sa / cnt, sb / cnt
+
+
 @numba.njit(cache=True)
 def spiking_flow_kernel(t, x, y, p, times, offs, table, centres, keep, iterations, mu, mu_rel, min_units,
                         pool, min_gradient, grad, grad_t, rng, vx, vy, life, bands_out, record):
@@ -261,40 +283,11 @@ def spiking_flow_kernel(t, x, y, p, times, offs, table, centres, keep, iteration
         # --- read-out: robust plane through the event on the band times
         n = keep_newest(n, keep, dxs, dys, dts, scratch)
         ok = False
-        mu_k = mu
-        if mu_rel > 0.0 and n > 0:          # the inlier distance grows with the window's time scale
-            age = 0.0
-            for m in range(n):
-                age -= dts[m]
-            mu_k = max(mu, mu_rel * age / n)
+        mu_k = inlier_band(n, dts, mu, mu_rel)
         if n >= 2 and n + 1 >= min_units:
-            best_in = 0
-            ba = bb = 0.0
-            for _ in range(iterations):
-                i = random_below(rng, n)
-                j = random_below(rng, n - 1)
-                if j >= i:
-                    j += 1
-                det = dxs[i] * dys[j] - dxs[j] * dys[i]
-                if det == 0.0:
-                    continue
-                a = (dts[i] * dys[j] - dts[j] * dys[i]) / det
-                bq = (dxs[i] * dts[j] - dxs[j] * dts[i]) / det
-                cnt = 1
-                for m in range(n):
-                    if abs(dts[m] - a * dxs[m] - bq * dys[m]) <= mu_k:
-                        cnt += 1
-                if cnt > best_in:
-                    best_in, ba, bb = cnt, a, bq
-                    if cnt > n:             # every point agrees: no better plane to find
-                        break
+            best_in, ba, bb = ransac_through_origin(n, dxs, dys, dts, iterations, mu_k, rng)
             if best_in >= min_units:
-                for m in range(n):
-                    use[m] = abs(dts[m] - ba * dxs[m] - bb * dys[m]) <= mu_k
-                dxs[n] = 0.0
-                dys[n] = 0.0
-                dts[n] = 0.0
-                use[n] = True
+                mark_inliers_and_origin(n, dxs, dys, dts, ba, bb, mu_k, use)
                 ok = fit_plane(n + 1, dxs, dys, dts, use, 0.0, 0.0, 0.0, res)
         if not ok:
             continue
@@ -305,24 +298,8 @@ def spiking_flow_kernel(t, x, y, p, times, offs, table, centres, keep, iteration
         grad[pol, ey, ex, 0] = a
         grad[pol, ey, ex, 1] = b
         grad_t[pol, ey, ex] = te
-        # --- region read-out: the 3 x 3 neighbourhood's recent gradients
-        if pool > 0.0:
-            horizon = pool * math.sqrt(g2)
-            sa = sb = 0.0
-            cnt = 0
-            for dy in range(-1, 2):
-                yy = ey + dy
-                if yy < 0 or yy >= h:
-                    continue
-                for dx in range(-1, 2):
-                    xx = ex + dx
-                    if xx < 0 or xx >= w:
-                        continue
-                    if math.isfinite(grad[pol, yy, xx, 0]) and te - grad_t[pol, yy, xx] <= horizon:
-                        sa += grad[pol, yy, xx, 0]
-                        sb += grad[pol, yy, xx, 1]
-                        cnt += 1
-            a, b = sa / cnt, sb / cnt
+        if pool > 0.0:                      # the region read-out
+            a, b = pooled_gradient(grad, grad_t, pol, ex, ey, te, pool * math.sqrt(g2))
             g2 = a * a + b * b
             if not g2 > 0.0:
                 continue
