@@ -114,8 +114,9 @@ def cmd_flow(args):
             bar.update(len(chunk))
             if writer is not None:
                 writer.write(chunk, {args.method: fl})
-                keep_ev.append(chunk)
-                keep_fl.append(fl)
+                if args.frames:           # the pictures need the whole stream's events (memory: ~36 B each)
+                    keep_ev.append(chunk)
+                    keep_fl.append(fl)
     except BaseException:
         if writer is not None:
             writer.abort()            # nothing half-written is left under flow.mcap
