@@ -21,11 +21,22 @@ def _random_events(w, h, n, t_max, seed):
     return make_events(t, rng.integers(0, w, n), rng.integers(0, h, n), rng.integers(0, 2, n))
 
 
+def _spike_us(spikes):
+    """Spike times in whole microseconds on the input's clock: the engine's int64 ``t`` (with a picosecond
+    remainder ``t_ps``, zero here: every delay is whole steps of 1 us), or float seconds from older engines."""
+    t = spikes["t"]
+    if t.dtype.kind in "iu":
+        if "t_ps" in spikes.dtype.names:
+            assert not spikes["t_ps"].any()
+        return t.astype(np.int64)
+    return np.rint(t * 1e6).astype(np.int64)
+
+
 def _spike_set(spikes, w, h, params):
     k_n, s_n = params.n * params.n - 1, params.n_bands
     c, rem = np.divmod(spikes["index"], h * w)
     y, x = np.divmod(rem, w)
-    return set(zip(np.rint(spikes["t"] * 1e6).astype(int).tolist(), (c // (k_n * s_n)).tolist(), y.tolist(),
+    return set(zip(_spike_us(spikes).tolist(), (c // (k_n * s_n)).tolist(), y.tolist(),
                    x.tolist(), ((c % (k_n * s_n)) // s_n).tolist(), (c % s_n).tolist()))
 
 
