@@ -297,3 +297,49 @@ def test_spiking_driver_is_plain_nir_and_localises_the_car_from_its_events():
     front = (np.interp(s["t"], tt[:, 0], tt[:, 1]) + 0.5 * env.car.length) / L * P.n_places
     err = (s["index"] + 0.5 - front + P.n_places / 2) % P.n_places - P.n_places / 2
     assert len(s) > 300 and np.percentile(np.abs(err), 99) < 1.5      # places of 4.5 cm
+
+
+def test_readout_fit_recovers_known_per_place_weights():
+    """Behaviour cloning's least squares against weights we chose: traces of a bump of activity moving round
+    a ring of places, the 'teacher' acting as the population read-out of those weights would."""
+    from tasks.envs.slotcar.clone import fit_readout
+    P, n = 60, 6000
+    rng = np.random.default_rng(0)
+    place = np.arange(P)
+    w_thr = 0.5 + 0.4 * np.sin(2 * np.pi * place / P)
+    w_brk = ((place >= 20) & (place < 26)).astype(float)
+    centre = (np.arange(n) * 0.37 + rng.normal(0, 0.3, n)) % P
+    d = (place[None, :] - centre[:, None] + P / 2) % P - P / 2
+    X = np.exp(-0.5 * (d / 0.8) ** 2) * rng.uniform(0.5, 1.5, (n, 1))
+    X[X < 1e-3] = 0
+    thr = X @ w_thr / X.sum(1)
+    brk = (X @ w_brk / X.sum(1)) > 0.5
+    prof = fit_readout(X, thr, brk, ridge=1e-3)
+    assert np.abs(prof.throttle - w_thr).max() < 0.02
+    agree = np.mean((X @ prof.brake / X.sum(1) > 0.5) == brk)         # the brake is learned from decisions
+    assert agree > 0.98 and set(np.flatnonzero(prof.brake > 0.5)) <= set(range(17, 29))
+
+
+def test_readout_margins_brake_earlier_and_hold_the_lower_throttle():
+    from tasks.envs.slotcar.clone import _window
+    b = np.zeros(20)
+    b[10:14] = 1
+    ep = np.zeros(20, np.int64)
+    assert np.array_equal(np.flatnonzero(_window(b, ep, 0, 3, np.max)), np.arange(7, 14))
+    u = np.where(np.arange(20) < 10, 0.5, 1.0)
+    ep[15:] = 1                                              # windows do not cross episodes
+    m = _window(u, ep, 2, 2, np.min)
+    assert np.array_equal(m[:12], np.full(12, 0.5)) and np.all(m[12:] == 1.0)
+
+
+def test_spiking_driver_with_the_shipped_readout_laps_cleanly():
+    env = gymnasium.make("mahowald/SlotCar-v0", laps=1)
+    from tasks.envs.registry import make_controller
+    from tasks.envs.runner import run_episode
+    from tasks.envs.slotcar.spiking import SpikingDriver
+    drv = make_controller("SlotCar-v0", "snn", env)
+    assert isinstance(drv, SpikingDriver)
+    assert np.any(drv.profile.brake > 0.5) and drv.profile.throttle.max() > 0.9      # the learned read-out
+    rec = run_episode(env, drv, seed=0)
+    assert rec.final_info["finished"] and not rec.final_info["crash"]
+    assert rec.final_info["lap_times"][0] < 5.2

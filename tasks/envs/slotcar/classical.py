@@ -295,6 +295,12 @@ class ClassicalDriver(Controller):
         """The profile segment at a position along the track (for the evolutionary rule)."""
         return int(track_position_m / self.track.m_per_px / self.tracker.px_per_vertex) % self.n_segments
 
+    def profile_from_plan(self, car, a_lat: float, brake_frac: float) -> ThrottleProfile:
+        """The curvature plan (``ThrottleProfile.from_plan``) on the track model's vertices: the most careful
+        sample on each, accelerating ``plan_guard_m`` later."""
+        return ThrottleProfile.from_plan(self.track, self.n_segments, car, a_lat, brake_frac,
+                                         guard_m=self.plan_guard_m, pool=self.plan_pool)
+
     def reset(self, env, seed=None) -> None:
         self.tracker.reset(0.0, mass=4 * self.tracker.params.mass_lost)   # the car stands on the start line
         self._dt_us = env.unwrapped.period_us

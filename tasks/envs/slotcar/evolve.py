@@ -12,6 +12,7 @@ One trial is an episode of ``laps_per_trial`` laps with the current profile:
   on the ``brake_m`` of track that end ``brake_gap_m`` before the crash point.
 
 It works on any driver that exposes ``profile`` (a ``ThrottleProfile``), ``segment_of(track_position_m)``,
+``profile_from_plan(car, a_lat, brake_frac)`` (stage 1),
 ``n_segments`` and ``track_length_m``, and ``set_profile(profile)`` if it must rebuild something (the
 spiking driver's read-out weights): the classical driver (one segment per track vertex) and the spiking
 one (one per place cell). ``evolve`` returns the fastest profile that succeeded and the history of trials.
@@ -147,9 +148,7 @@ def evolve_plan(env, driver, trials: int = 30, seed: int = 0, params: PlanParams
     best, best_knobs, best_lap = None, None, math.inf
     history = []
     for k in range(trials):
-        prof = ThrottleProfile.from_plan(u.track, driver.n_segments, u.car, knobs["a_lat"], knobs["brake_frac"],
-                                         pool=getattr(driver, "plan_pool", "min"),
-                                         guard_m=getattr(driver, "plan_guard_m", 0.008))
+        prof = driver.profile_from_plan(u.car, knobs["a_lat"], knobs["brake_frac"])
         _apply(driver, prof)
         rec = run_episode(env, driver, seed=1000 + seed * 100003 + k, record=False)
         info = rec.final_info
@@ -186,9 +185,7 @@ def validate_plan(env, driver, knobs: dict, rounds: int = 6, episodes: int = 10,
     knobs = dict(knobs)
     history = []
     for r in range(rounds):
-        prof = ThrottleProfile.from_plan(u.track, driver.n_segments, u.car, knobs["a_lat"], knobs["brake_frac"],
-                                         pool=getattr(driver, "plan_pool", "min"),
-                                         guard_m=getattr(driver, "plan_guard_m", 0.008))
+        prof = driver.profile_from_plan(u.car, knobs["a_lat"], knobs["brake_frac"])
         _apply(driver, prof)
         crashes, laps = 0, []
         for e in range(episodes):

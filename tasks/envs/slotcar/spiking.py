@@ -84,9 +84,10 @@ def place_map(track: Track, width: int, height: int, n_places: int, radius_px: f
 
 
 def build_network(track: Track, profile: ThrottleProfile, params: SpikingParams | None = None,
-                  width: int = 240, height: int = 180, car_length_m: float = 0.07) -> snn.Network:
-    """The spiking driver's network for ``track`` with read-out weights from ``profile`` (see the module
-    docstring)."""
+                  width: int = 240, height: int = 180, readout=None) -> snn.Network:
+    """The spiking driver's network for ``track`` with read-out weights from ``profile`` (one segment per
+    place cell: place ``p``'s throttle and brake weights, see the module docstring). ``readout``: other
+    read-out weights (k, P) instead (``clone`` reads the place code through an identity)."""
     p = params or SpikingParams()
     P = p.n_places
     if len(profile) != P:
@@ -99,21 +100,15 @@ def build_network(track: Track, profile: ThrottleProfile, params: SpikingParams 
     for d in range(2, p.inh_reach + 1):
         for sgn in (1, -1):
             inh[(np.arange(P) + sgn * d) % P, np.arange(P)] = -p.w_inh
-    # place q (the car's front there) reads the profile where the car's centre is, lead_m further on
-    shift = (p.lead_m - 0.5 * car_length_m) / track.length_m * P
-    q = (np.arange(P) + 0.5 + shift) % P - 0.5
-    lo = np.floor(q).astype(np.int64)
-    f = q - lo
-    lo, hi = lo % P, (lo + 1) % P
-    thr = (1 - f) * profile.throttle[lo] + f * profile.throttle[hi]
-    brk = (1 - f) * profile.brake[lo] + f * profile.brake[hi]
-    ro = np.stack([thr, brk, np.ones(P)]).astype(np.float32)
+    ro = np.stack([profile.throttle, profile.brake, np.ones(P)]).astype(np.float32)   # place p's weights
     net = snn.Network(input_shape=(2, height, width), dt=p.dt)
     net.add("pool", snn.SumPool2d(p.pool))
     net.add("flat", snn.Flatten())
     net.add("where", snn.Linear(weight=w, bias=False))
     net.add("place", snn.LIF(tau=p.tau_place, threshold=p.threshold))
     net.add("wta", snn.Linear(weight=inh, bias=False))
+    if readout is not None:
+        ro = np.asarray(readout, np.float32)
     net.add("readout", snn.Linear(weight=ro, bias=False))
     net.add("drive", snn.LI(tau=p.tau_drive))
     net.connect("input", "pool")
@@ -145,17 +140,37 @@ class SpikingDriver(Controller):
         self.width, self.height = width, height
         self.car_length_m = car_length_m
         self.n_segments = self.params.n_places
-        self.set_profile(profile or ThrottleProfile.from_curvature(track, self.n_segments))
+        if profile is None:          # the untuned guess, moved from where the car's centre is to its front
+            c = ThrottleProfile.from_curvature(track, self.n_segments)
+            k = int(round(self.place_lead_m / track.length_m * self.n_segments))
+            profile = ThrottleProfile(np.roll(c.throttle, -k), np.roll(c.brake, -k))
+        self.set_profile(profile)
         self._ev = np.empty(0, EVENT_DTYPE)
 
     def set_profile(self, profile: ThrottleProfile) -> None:
         """New read-out weights (the network is rebuilt and recompiled)."""
         self.profile = profile.copy()
-        self.net = build_network(self.track, self.profile, self.params, self.width, self.height, self.car_length_m)
+        self.net = build_network(self.track, self.profile, self.params, self.width, self.height)
         self.engine = self._engine_cls(self.net)
 
+    @property
+    def place_lead_m(self) -> float:
+        """How far ahead of the car's centre the profile read at the place that fires is (m, may be
+        negative): the place code says where the car's front is; the profile is meant ``lead_m`` ahead of
+        its centre."""
+        return self.params.lead_m - 0.5 * self.car_length_m
+
     def segment_of(self, track_position_m: float) -> int:
-        return int(track_position_m / self.track_length_m * self.n_segments) % self.n_segments
+        """The place whose cell fires when the car's centre is at ``track_position_m`` (its front's)."""
+        return int((track_position_m + 0.5 * self.car_length_m) / self.track_length_m * self.n_segments) \
+            % self.n_segments
+
+    def profile_from_plan(self, car, a_lat: float, brake_frac: float) -> ThrottleProfile:
+        """The curvature plan (``ThrottleProfile.from_plan``) as per-place weights: averaged over each place
+        (the population read-out interpolates), accelerating ``plan_guard_m`` later, and read where the
+        car's centre is ``lead_m`` ahead when its front is at the place."""
+        return ThrottleProfile.from_plan(self.track, self.n_segments, car, a_lat, brake_frac,
+                                         lead_m=self.place_lead_m, guard_m=self.plan_guard_m, pool=self.plan_pool)
 
     def reset(self, env, seed=None) -> None:
         self.engine.reset()

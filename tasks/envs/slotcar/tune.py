@@ -1,9 +1,13 @@
-"""Tune a slot-car driver's throttle profile with the thesis' evolutionary rule and save it.
+"""Tune a slot-car driver's throttle profile and save it.
 
     python -m tasks.envs.slotcar.tune --controller classical --out tasks/envs/slotcar/data
+    python -m tasks.envs.slotcar.tune --controller snn --method clone --out tasks/envs/slotcar/data
 
-writes ``classical_profile.json`` (or ``spiking_profile.json``) with the profile, the tuning's settings and
-its history (one row per trial). The profiles shipped in ``data/`` were made this way (docs/tasks.md).
+``--method evolve`` (the default): the thesis' evolutionary rule (``evolve``: stage 1 on the curvature
+plan, stage 2 per segment). ``--method clone`` (spiking driver): its per-place read-out learned from the
+tuned classical driver (``clone``), then validated on fresh seeds with the rule's crash rule
+(``evolve.harden``). Writes ``classical_profile.json`` (or ``spiking_profile.json``) with the profile, the
+tuning's settings and its history. The profiles shipped in ``data/`` were made this way (docs/tasks.md).
 """
 from __future__ import annotations
 
@@ -55,6 +59,31 @@ def tune(controller: str = "classical", trials: int = 40, seed: int = 0, harden_
     return result
 
 
+def tune_clone(episodes: int = 3, seed: int = 500, brake_lead_steps: int = 3, throttle_margin_steps: int = 3,
+               harden_rounds: int = 3, harden_episodes: int = 10, out_dir: str | None = None,
+               env_kwargs: dict | None = None, log=print) -> dict:
+    """The spiking driver's read-out cloned from the classical driver (its shipped profile), then
+    validated (``harden``: brake before any crash found on fresh seeds)."""
+    from .clone import clone
+    from .evolve import harden
+    t0 = time.time()
+    env = gymnasium.make("mahowald/SlotCar-v0", laps=3, **dict(env_kwargs or {}))
+    teacher = make_controller("SlotCar-v0", "classical", env)
+    student = make_controller("SlotCar-v0", "snn", env, profile="curvature")
+    clone(env, teacher, student, episodes=episodes, seed=seed, brake_lead_steps=brake_lead_steps,
+          throttle_margin_steps=throttle_margin_steps, log=log)
+    final, hh = harden(env, student, rounds=harden_rounds, episodes=harden_episodes, log=log)
+    result = {"controller": "snn", "method": "clone", "teacher": "classical", "teacher_episodes": episodes,
+              "seed": seed, "brake_lead_steps": brake_lead_steps, "throttle_margin_steps": throttle_margin_steps,
+              "harden": hh, "tuning_s": round(time.time() - t0, 1)}
+    if out_dir is not None:
+        os.makedirs(out_dir, exist_ok=True)
+        path = os.path.join(out_dir, "spiking_profile.json")
+        final.save(path, meta=result)
+        result["path"] = path
+    return result
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--controller", default="classical", choices=["classical", "snn"])
@@ -62,8 +91,15 @@ def main(argv=None):
     ap.add_argument("--plan-trials", type=int, default=30, help="trials of the curvature plan's knobs (stage 1)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--start", default=None, help="a profile JSON to start from (default: from curvature)")
+    ap.add_argument("--method", default="evolve", choices=["evolve", "clone"],
+                    help="clone: the spiking driver's read-out learned from the classical driver")
     ap.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "data"))
     a = ap.parse_args(argv)
+    if a.method == "clone":
+        if a.controller != "snn":
+            ap.error("--method clone is for --controller snn")
+        print(json.dumps(tune_clone(out_dir=a.out), indent=1))
+        return
     r = tune(a.controller, a.trials, a.seed, out_dir=a.out, start=a.start, plan_trials=a.plan_trials)
     print(json.dumps({k: v for k, v in r.items() if k != "history"}, indent=1))
 
