@@ -863,6 +863,22 @@ class McapWriter(Writer):
         for k, t in enumerate(a["t"].tolist()):  # one call per message: the mcap writer's API
             self._add(self._imu_cid, t * 1000, msgs[k].tobytes(), k)
 
+    def add_channel(self, topic: str, schema_name: str, schema_text: str) -> int:
+        """Register a ROS 2 (CDR) channel of another message type beside the events, e.g. a task's output
+        (``tasks.flow`` writes ``sensor_msgs/msg/PointCloud2``); returns its id for ``write_message``.
+        ``schema_text`` is the ros2msg definition with its dependencies, as ROS 2 tools write it."""
+        sid = self._w.register_schema(name=schema_name, encoding="ros2msg", data=schema_text.encode())
+        return self._w.register_channel(topic=topic, message_encoding="cdr", schema_id=sid,
+                                        metadata={"offered_qos_profiles": ""})
+
+    def write_message(self, channel_id: int, t_us: int, data: bytes, sequence: int = 0):
+        """Append one serialised (CDR) message to a channel from ``add_channel``, logged at ``t_us``."""
+        if int(t_us) < 0:
+            raise ValueError(f"{self.path}: MCAP log times are unsigned: t must be >= 0 us")
+        if not self._meta_written:
+            self._write_meta()
+        self._add(channel_id, int(t_us) * 1000, bytes(data), int(sequence))
+
     def _emit(self, pk, ch):
         if self.encoding == "evt3":
             if self._evt3 is None:
