@@ -1,7 +1,9 @@
 """The pictures of docs/flow.md: flow arrows on simulated scenes and on the DAVIS240C recording, and
 lifetime images beside 1 ms and 30 ms count frames.
 
-    python examples/flow_pictures.py [--out docs/img]
+    python examples/flow_pictures.py [--out docs/img] [--tiny]
+
+``--tiny``: short scenes and no DAVIS recording (the test suite runs it, so the example cannot rot).
 """
 import argparse
 import os
@@ -15,20 +17,21 @@ from tasks.flow.pictures import flow_arrows, write_png
 DATA = Path(os.environ.get("MAHOWALD_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"))
 
 
-def scene_pictures(out):
-    sc = scenes.get("leaves", motion="translation", speed=150.0, direction=30.0, duration=0.2)
+def scene_pictures(out, tiny=False):
+    short = 0.4 if tiny else 1.0   # the scenes' durations: 80 / 120 ms instead of 200 / 300 ms
+    sc = scenes.get("leaves", motion="translation", speed=150.0, direction=30.0, duration=0.2 * short)
     ev = sc.events().read().events
     t = int(ev["t"][-1]) - 50_000
     for m in ("snn", "planefit"):
         fl = make_estimator(m, sc.width, sc.height).process(ev)
         write_png(out / f"flow_leaves_{m}.png", flow_arrows(ev, fl, t, sc.width, sc.height, window_us=10_000,
                                                               title=f"leaves 150 px/s at 30 deg, {m}"))
-    sc = scenes.get("pinwheel", duration=0.3)
+    sc = scenes.get("pinwheel", duration=0.3 * short)
     ev = sc.events().read().events
     fl = make_estimator("snn", sc.width, sc.height).process(ev)
     write_png(out / "flow_pinwheel_snn.png", flow_arrows(ev, fl, int(ev["t"][-1]) - 20_000, sc.width, sc.height,
                                                          title="pinwheel 2 rad/s, snn"))
-    sc = scenes.get("bars", duration=0.3)
+    sc = scenes.get("bars", duration=0.3 * short)
     ev = sc.events().read().events
     fl = make_estimator("planefit", sc.width, sc.height).process(ev)
     write_png(out / "lifetime_bars.png", lifetime_figure(ev, apply_thinning(fl, ev["t"]), int(ev["t"][len(ev) // 2]),
@@ -51,14 +54,16 @@ def davis_pictures(out):
                                                       arrow_s=0.5, title="DAVIS240C boxes, snn (mu_rel 0.3)"))
 
 
-def main():
+def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--out", default=str(Path(__file__).resolve().parents[1] / "docs" / "img"))
-    args = ap.parse_args()
+    ap.add_argument("--tiny", action="store_true", help="short scenes, no DAVIS recording (a quick check)")
+    args = ap.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    scene_pictures(out)
-    davis_pictures(out)
+    scene_pictures(out, tiny=args.tiny)
+    if not args.tiny:
+        davis_pictures(out)
     print(f"pictures -> {out}")
 
 

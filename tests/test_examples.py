@@ -15,7 +15,8 @@ from conftest import data_file
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = {"train_nmnist.py": "nmnist/train_labels.txt",   # script -> the shared data it needs
-            "train_hw_classifier.py": "nmnist/train_labels.txt", "task_pictures.py": None}
+            "train_hw_classifier.py": "nmnist/train_labels.txt", "task_pictures.py": None,
+            "flow_pictures.py": None}
 
 
 def _run(script, *args, cwd=None, timeout=900):
@@ -76,5 +77,14 @@ def test_task_pictures_tiny_writes_both_frames(tmp_path):
     assert res.returncode == 0, res.stderr[-3000:]
     import cv2
     for name in ("slotcar.png", "linefollow.png"):
+        img = cv2.imread(str(tmp_path / name))
+        assert img is not None and img.shape[0] > 50 and img.std() > 1, name
+
+
+def test_flow_pictures_tiny_writes_the_scene_pictures(tmp_path):
+    res = _run("flow_pictures.py", "--tiny", "--out", str(tmp_path), cwd=tmp_path)
+    assert res.returncode == 0, res.stderr[-3000:]
+    import cv2
+    for name in ("flow_leaves_snn.png", "flow_leaves_planefit.png", "flow_pinwheel_snn.png", "lifetime_bars.png"):
         img = cv2.imread(str(tmp_path / name))
         assert img is not None and img.shape[0] > 50 and img.std() > 1, name
