@@ -88,7 +88,7 @@ def _open(args):
         rec = stream.read()
         if not len(rec):
             raise CLIError(f"{args.input}: no events and no sensor size; give --width and --height")
-        w, h = w or int(rec.events["x"].max()) + 1, h or int(rec.events["y"].max()) + 1
+        w, h = encoders.sensor_size(rec, w, h)
         stream = encoders.EventStream.from_recording(rec, chunk_events=1 << 18)
     return stream, w, h, os.path.basename(args.input)
 

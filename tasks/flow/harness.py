@@ -90,8 +90,7 @@ def load_input(source, width=None, height=None, seed: int = 0, sensor="ideal", i
     ev = rec.events
     w, h = width or rec.width, height or rec.height
     if (w is None or h is None) and len(ev):  # headerless formats: the sensor is at least this big
-        w = w or int(ev["x"].max()) + 1
-        h = h or int(ev["y"].max()) + 1
+        w, h = encoders.sensor_size(rec, w, h)
     truth, info = None, {}
     if imu and rec.imu is not None and len(rec.imu) >= 2 and len(ev):
         from .imu import header_focal_length_px

@@ -8,6 +8,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from encoders.geometry import sensor_size
 from encoders.representations import OFF_COLOR, ON_COLOR, count_frame, require_events
 
 
@@ -33,8 +34,7 @@ def render_lifetime(events, tau, t, width: int | None = None, height: int | None
     if width is None or height is None:
         if not len(ev):
             raise ValueError("no events and no sensor size: give width and height")
-        width = width or int(ev["x"].max()) + 1
-        height = height or int(ev["y"].max()) + 1
+        width, height = sensor_size(ev, width, height)
     img = np.zeros((int(height), int(width)), np.int8)
     if len(ev):
         if int(ev["x"].max()) >= width or int(ev["y"].max()) >= height:
