@@ -180,7 +180,7 @@ def test_activity_counts_equal_the_event_engine():
     out, rec = eng.run(x, record=act.names())
     act.add(rec)
     s = act.summary()
-    ee = EventEngine(net, mode="clocked", dt=1e-3, record="all")
+    ee = EventEngine(net, mode="clocked", dt=1e-3, record="all", t0=0)   # the frames' grid starts at 0
     ee.run(ev, until_t=19_999)
     assert s["synops_per_sample"] == pytest.approx(ee.counts["synaptic_events"], rel=1e-6)
     assert s["spikes_per_sample"]["1"] == ee.counts["per_node"]["1"]["spikes"] > 0

@@ -33,7 +33,7 @@ def place_traces(env, teacher, student: SpikingDriver, episodes: int = 3, seed: 
     zero = ThrottleProfile(np.zeros(P), np.zeros(P))
     net = build_network(student.track, zero, student.params, student.width, student.height,
                         readout=np.eye(P, dtype=np.float32))
-    eng = EventEngine(net)
+    eng = EventEngine(net, t0=0)   # at rest at the env's t = 0, as the driver
     X, U, B, E = [], [], [], []
     for e in range(episodes):
         obs, info = env.reset(seed=seed + e)
