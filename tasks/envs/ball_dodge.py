@@ -19,7 +19,9 @@ Spaces
   timestamp), ``x``, ``y``, ``p`` (1 = ON), zero-padded after row ``count``; ``"count"}``; when more than
   ``max_events`` arrive in one step the newest are kept and the rest counted (``info["events_dropped"]``).
   ``obs_type="frames"``: ``uint8 (2, 2, 128, 128)`` counts per camera (0 left, 1 right) and polarity
-  (0 OFF, 1 ON). ``events_from_obs(obs["left"])`` gives the event record back.
+  (0 OFF, 1 ON), under ``obs["frames"]``. ``events_from_obs(obs["left"])`` gives the event record back.
+  Both carry ``"odometry"``: float32 (6,), the quadrotor's own position and velocity (world frame, m and
+  m/s) at the end of the step, as its state estimator (IMU / visual-inertial odometry) would give them.
 
 An episode starts with the ball at rest at the release point; it is released 10-30 ms later. It ends
 (``terminated``) when the ball hits (its centre comes within ``r_hit`` of the quadrotor's, checked at 8
@@ -118,13 +120,15 @@ class BallDodgeEnv(gymnasium.Env):
                              max_px_per_sample=max_px_per_sample, sensor_overrides=sensor_overrides)
         w, h = self.rig.width, self.rig.height
         t_max = int(self.max_seconds * 1e6) + 10 ** 6
+        odometry = spaces.Box(-np.inf, np.inf, shape=(6,), dtype=np.float32)
         if obs_type == "events":
             hi = np.broadcast_to(np.array([t_max, w - 1, h - 1, 1], np.int64), (self.max_events, 4)).copy()
             cam = spaces.Dict({"events": spaces.Box(0, hi, shape=(self.max_events, 4), dtype=np.int64),
                                "count": spaces.Discrete(self.max_events + 1)})
-            self.observation_space = spaces.Dict({name: cam for name in CAMERAS})
+            self.observation_space = spaces.Dict({**{name: cam for name in CAMERAS}, "odometry": odometry})
         else:
-            self.observation_space = spaces.Box(0, 255, shape=(2, 2, h, w), dtype=np.uint8)
+            self.observation_space = spaces.Dict({"frames": spaces.Box(0, 255, shape=(2, 2, h, w), dtype=np.uint8),
+                                                  "odometry": odometry})
         if action_type == "accel":
             m = np.float32(self.quad.max_command)
             self.action_space = spaces.Box(-m, m, shape=(3,), dtype=np.float32)
@@ -267,11 +271,12 @@ class BallDodgeEnv(gymnasium.Env):
 
     # -- observations ----------------------------------------------------------------------------------
     def _observation(self, got):
+        odo = np.concatenate([self.state.q, self.state.w]).astype(np.float32)
         if self.obs_type == "frames":
             w, h = self.rig.width, self.rig.height
             fr = np.stack([count_frame(ev, w, h, polarity="split") for ev, _ in got])
-            return np.minimum(fr, 255).astype(np.uint8), 0
-        obs, dropped = {}, 0
+            return {"frames": np.minimum(fr, 255).astype(np.uint8), "odometry": odo}, 0
+        obs, dropped = {"odometry": odo}, 0
         for name, (ev, _) in zip(CAMERAS, got):
             extra = max(0, len(ev) - self.max_events)
             if extra:

@@ -1,0 +1,122 @@
+"""The classical ball baseline: cluster tracker (circle fit), EKF and the collision decision, against
+analytic truth, numpy least squares and the simulator's ground truth."""
+import numpy as np
+import pytest
+
+from encoders.events import make_events
+from tasks.ball.controllers import EKFDodger
+from tasks.ball.ekf import BallEKF, EKFParams, decide, impacts, predict_impact, stereo_match, Impact
+from tasks.ball.evaluate import run_episode, summary
+from tasks.ball.rig import StereoRig
+from tasks.ball.throws import closest_approach
+from tasks.ball.tracker import BallTracker, Track, TrackerParams
+from tasks.envs.ball_dodge import BallDodgeEnv
+
+
+def _ring(cx, cy, r, n, t0=0, rng=None):
+    rng = rng or np.random.default_rng(0)
+    a = rng.uniform(0, 2 * np.pi, n)
+    x = np.rint(cx + r * np.cos(a)).astype(int)
+    y = np.rint(cy + r * np.sin(a)).astype(int)
+    return make_events(t0 + np.arange(n) * 20, x, y, np.zeros(n))
+
+
+def test_tracker_circle_fit_equals_weighted_least_squares():
+    """The tracker's O(1) running fit is the (decayed) Kasa least-squares fit, computed here with lstsq."""
+    p = TrackerParams(noise_filter_us=0, activity_tau=1e-3, window=1e9, tracker_radius=16.0)
+    trk = BallTracker(128, 128, p)
+    ev = _ring(60.3, 40.7, 6.2, 200)
+    b = trk.process(ev)
+    t = ev["t"].astype(float)
+    w = np.exp(-(t[-1] - t) / 1e3)
+    x, y = ev["x"].astype(float), ev["y"].astype(float)
+    A = np.column_stack([x, y, np.ones_like(x)]) * np.sqrt(w)[:, None]
+    rhs = -(x * x + y * y) * np.sqrt(w)
+    D, E, F = np.linalg.lstsq(A, rhs, rcond=None)[0]
+    cx, cy = -D / 2, -E / 2
+    assert b is not None and b.valid and b.directions == p.n_directions
+    assert b.u == pytest.approx(cx, abs=1e-6) and b.v == pytest.approx(cy, abs=1e-6)
+    assert b.radius == pytest.approx(np.sqrt(cx * cx + cy * cy - F), abs=1e-6)
+    assert b.t == pytest.approx(np.sum(w * t) / np.sum(w), abs=1e-3)
+
+
+def test_tracker_rejects_a_hot_pixel_and_an_edge():
+    trk = BallTracker(128, 128, TrackerParams(noise_filter_us=0))
+    n = 100
+    hot = make_events(np.arange(n) * 50, np.full(n, 10), np.full(n, 10), np.ones(n))
+    edge = make_events(np.arange(n) * 50 + 1, np.full(n, 90), np.arange(n) % 8 + 60, np.ones(n))
+    ev = np.sort(np.concatenate([hot, edge]), order="t")
+    assert trk.process(ev) is None                 # activity but too few directions
+    assert trk.process(_ring(40, 80, 4, 150, t0=6000)) is not None
+
+
+def test_tracker_follows_the_simulated_ball_to_a_tenth_of_a_pixel():
+    env = BallDodgeEnv()
+    obs, info = env.reset(seed=4)
+    th = env.throw
+    trk = [BallTracker(128, 128) for _ in range(2)]
+    err = []
+    while env.t < th.t_release + 0.04:
+        obs, *_ = env.step(np.zeros(3, np.float32))
+        for cam, name in enumerate(("left", "right")):
+            from tasks.envs.ball_dodge import events_from_obs
+            b = trk[cam].process(events_from_obs(obs[name]))
+            if b is not None:
+                u, v, r = env.rig.ball_image(th.position(b.t * 1e-6 - 15e-6), th.ball_radius, cam)
+                err.append((b.u - u, b.v - v, b.radius - r))
+    e = np.abs(np.array(err))
+    assert len(e) > 40
+    assert np.median(e[:, 0]) < 0.1 and np.median(e[:, 1]) < 0.1 and np.median(e[:, 2]) < 0.2
+
+
+def test_ekf_predict_is_the_ballistic_path():
+    ekf = BallEKF(StereoRig(), 0.11)
+    ekf.x = np.array([0.1, -0.2, 5.0, 0.5, -3.0, -12.0])
+    ekf.P = np.eye(6) * 0.01
+    ekf.t = 0.0
+    ekf.predict(0.2)
+    assert np.allclose(ekf.x[:3], [0.1 + 0.1, -0.2 - 0.6 + 0.5 * 9.81 * 0.04, 5.0 - 2.4])
+    assert np.allclose(ekf.x[3:], [0.5, -3.0 + 9.81 * 0.2, -12.0])
+    assert np.all(np.linalg.eigvalsh(ekf.P) > 0)
+
+
+def test_impacts_match_the_exact_closest_approach():
+    rng = np.random.default_rng(3)
+    x = np.column_stack([rng.uniform(-1, 1, 50), rng.uniform(-1, 1, 50), rng.uniform(3, 6, 50),
+                         rng.uniform(-2, 2, 50), rng.uniform(-6, 2, 50), rng.uniform(-30, -8, 50)])
+    T, m, c = impacts(x, np.zeros(3))
+    for k in range(50):
+        exact, s = closest_approach(x[k, :3], x[k, 3:])
+        # the tangent line at the crossing: within a centimetre of the curved path's exact approach near
+        # the quadrotor (where decisions are made), a few centimetres far from it
+        assert c[k] == pytest.approx(exact, abs=0.01 if exact < 0.6 else 0.04)
+        assert T[k] == pytest.approx(-x[k, 2] / x[k, 5])
+
+
+def test_decision_rule():
+    p = EKFParams(r_safe=0.3, k_sigma=2.0, t_force=0.1)
+    assert decide(Impact(0.5, np.zeros(2), 0.1, 0.05), p) == ("hit", False)
+    assert decide(Impact(0.5, np.zeros(2), 0.6, 0.1), p) == ("miss", False)
+    assert decide(Impact(0.5, np.zeros(2), 0.35, 0.1), p) == (None, False)
+    assert decide(Impact(0.05, np.zeros(2), 0.25, 0.1), p) == ("hit", True)
+    assert decide(None, p) == (None, False)
+    assert stereo_match(Track(0, 0, 60, 50, 3, 10, 8, True), Track(0, 0, 55, 50.5, 3.1, 10, 8, True))
+    assert not stereo_match(Track(0, 0, 60, 50, 3, 10, 8, True), Track(0, 0, 62, 50, 3, 10, 8, True))
+
+
+def test_ekf_converges_on_a_simulated_throw_and_decides_right():
+    env = BallDodgeEnv()
+    ctl = EKFDodger()
+    for seed, expect in ((1019, "hit"), (1010, "miss")):
+        rec = run_episode(env, ctl, seed)
+        th = env.throw
+        assert rec["would_hit"] == (expect == "hit")
+        assert rec["label"] == expect and rec["decision_ms"] < 60
+        ekf = ctl.ekf
+        truth = np.concatenate([th.position(ekf.t), th.velocity(ekf.t)])
+        assert np.all(np.abs(ekf.x[:3] - truth[:3]) < 0.15)
+        if expect == "hit":
+            assert not rec["hit"]              # it dodged
+    s = summary([rec])
+    assert set(s) == {"episodes", "hit_prediction_recall_pct", "hit_prediction_precision_pct",
+                      "median_decision_ms", "dodge_success_pct"}
