@@ -162,7 +162,8 @@ class EKFDodger(Dodger):
     def perceive(self, ev_left, ev_right, odometry, t):
         self._track(ev_left, ev_right, odometry)
         ekf = self.ekf
-        if not ekf.initialised or ekf.updates < self.ekf_params.min_updates:
+        if not ekf.initialised or ekf.updates < self.ekf_params.min_updates or \
+                ekf.t - ekf.t_init < self.ekf_params.min_span:
             return None, 0, False
         ekf.predict(t)
         self.impact = imp = predict_impact(ekf.x, ekf.P, odometry[:3], self.quad.gravity, self._normals,

@@ -6,7 +6,9 @@ Process: ballistic, ``p' = p + v dt + g dt^2 / 2 e_y``, ``v' = v + g dt e_y`` (l
 acceleration noise of spectral density ``accel_noise^2`` (drag, spin and what else the model ignores).
 Measurements, one camera at a time at its own time stamp: the ball's image ``(u, v)`` and apparent
 radius ``r`` (``StereoRig.ball_image``; the camera's position is the quadrotor's plus its offset), noise
-``pixel_sigma`` and ``radius_sigma`` px, innovations beyond ``gate`` (squared Mahalanobis) rejected. The
+``pixel_sigma`` and ``radius_sigma`` px (times ``sqrt(activity_ref / n)`` for a track made of ``n < activity_ref``
+decayed events: a centroid of few events is noisier), innovations beyond ``gate`` (squared Mahalanobis)
+rejected. The
 model is non-linear only in the projection, linearised at the prediction (the "extended" part).
 Initialisation: a stereo-matched pair (same row within ``1.5 + 0.2 r`` px, positive disparity, similar
 radii) triangulated (``StereoRig.triangulate``), its covariance from the pixel noise; velocity from the
@@ -42,13 +44,15 @@ class EKFParams:
     radius_bias: float = -0.1               # px: the circle fit's mean error on the radius (measured)
     accel_noise: float = 2.0                # m/s^2 / sqrt(Hz)
     gate: float = 16.0
+    activity_ref: float = 30.0              # a track of fewer (decayed) events is noisier: sigma * sqrt(ref / n)
     prior_speed: float = 17.5
     prior_sigma: tuple = (5.0, 5.0, 7.5)     # m/s; 7.5: the spread of a uniform 5-30 m/s
     use_radius: bool = True
     r_safe: float = 0.31                    # decision radius (m): the hit radius by default
-    k_sigma: float = 1.5
+    k_sigma: float = 1.25
     t_force: float = 0.17                   # s: decide on the mean when the ball is closer in time
     min_updates: int = 4
+    min_span: float = 4e-3                  # s of measurements before any decision
     samples: int = 256                      # paths drawn from the state's Gaussian for the spread
     speed_range: tuple = (5.0, 30.0)        # the throws' known forward speeds (m/s): paths outside are dropped
 
@@ -65,6 +69,7 @@ class BallEKF:
         self.x = None
         self.P = None
         self.t = None
+        self.t_init = None
         self.updates = 0
         self.rejected = 0
 
@@ -93,6 +98,7 @@ class BallEKF:
         P[3:, 3:] = np.diag(np.square(p.prior_sigma))
         self.P = P
         self.t = float(t)
+        self.t_init = float(t)
         self.updates = 0
         self.rejected = 0
         return True
@@ -137,12 +143,13 @@ class BallEKF:
             return False
         h, H = self.measurement(cam, quad_pos)
         p = self.p
+        few = max(1.0, p.activity_ref / max(float(getattr(track, "activity", p.activity_ref)), 1e-9))
         if p.use_radius:
             z = np.array([track.u, track.v, track.radius - p.radius_bias])
-            Rm = np.diag([p.pixel_sigma ** 2, p.pixel_sigma ** 2, p.radius_sigma ** 2])
+            Rm = np.diag([p.pixel_sigma ** 2, p.pixel_sigma ** 2, p.radius_sigma ** 2]) * few
         else:
             z, h, H = np.array([track.u, track.v]), h[:2], H[:2]
-            Rm = np.eye(2) * p.pixel_sigma ** 2
+            Rm = np.eye(2) * p.pixel_sigma ** 2 * few
         y = z - h
         S = H @ self.P @ H.T + Rm
         Si = np.linalg.inv(S)

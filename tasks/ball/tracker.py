@@ -138,7 +138,6 @@ def _fit(c, k):
 def track_events(t, x, y, c, nd, inv_tau, radius0, window):
     """Feed events (t us, x, y) to the clusters ``c`` (rows: see the column constants)."""
     nk = c.shape[0]
-    two_pi = 2.0 * math.pi
     for i in range(t.shape[0]):
         ti = float(t[i])
         ex = float(x[i])
@@ -170,27 +169,32 @@ def track_events(t, x, y, c, nd, inv_tau, radius0, window):
             c[best, OX], c[best, OY] = ex, ey
             c[best, CX], c[best, CY] = ex, ey
             c[best, T_LAST] = ti
-        k = best
-        # the event window grows with the outline: ~8 events per pixel of circumference
-        _decay(c, k, ti, inv_tau, nd, 1.0 - 1.0 / max(window, 16.0 * math.pi * c[k, RAD]))
-        px = ex - c[k, OX]
-        py = ey - c[k, OY]
-        z = px * px + py * py
-        c[k, S] += 1.0
-        c[k, SX] += px
-        c[k, SY] += py
-        c[k, SXX] += px * px
-        c[k, SYY] += py * py
-        c[k, SXY] += px * py
-        c[k, SZ] += z
-        c[k, SXZ] += px * z
-        c[k, SYZ] += py * z
-        a = math.atan2(ey - c[k, CY], ex - c[k, CX])
-        sec = int((a + math.pi) / two_pi * nd)
-        if sec >= nd:
-            sec = nd - 1
-        c[k, SECTOR0 + sec] += 1.0
-        _fit(c, k)
+        add_event(c, best, ti, ex, ey, inv_tau, nd, window)
+
+
+@numba.njit(cache=True)
+def add_event(c, k, ti, ex, ey, inv_tau, nd, window):
+    """Event (ti us, ex, ey) into cluster ``k``: decay, moments, directional activity, refit."""
+    # the event window grows with the outline: ~8 events per pixel of circumference
+    _decay(c, k, ti, inv_tau, nd, 1.0 - 1.0 / max(window, 16.0 * math.pi * c[k, RAD]))
+    px = ex - c[k, OX]
+    py = ey - c[k, OY]
+    z = px * px + py * py
+    c[k, S] += 1.0
+    c[k, SX] += px
+    c[k, SY] += py
+    c[k, SXX] += px * px
+    c[k, SYY] += py * py
+    c[k, SXY] += px * py
+    c[k, SZ] += z
+    c[k, SXZ] += px * z
+    c[k, SYZ] += py * z
+    a = math.atan2(ey - c[k, CY], ex - c[k, CX])
+    sec = int((a + math.pi) / (2.0 * math.pi) * nd)
+    if sec >= nd:
+        sec = nd - 1
+    c[k, SECTOR0 + sec] += 1.0
+    _fit(c, k)
 
 
 class BallTracker:
@@ -245,4 +249,4 @@ class BallTracker:
         return best
 
 
-__all__ = ["TrackerParams", "Track", "BallTracker", "track_events"]
+__all__ = ["TrackerParams", "Track", "BallTracker", "track_events", "add_event"]
