@@ -73,10 +73,18 @@ class Dodger:
         self._dodge = 0
         self.reset_perception()
 
+    def end_episode(self, info: dict) -> None:
+        """After the last step: the decision goes into the episode's final ``info`` (``info["decision"]``,
+        None without one), where the task runner's records keep it."""
+        info["decision"] = None if self.decision is None else dict(self.decision)
+
+    def describe(self) -> dict:
+        return {"name": self.name}
+
     def act(self, obs, info=None):
         """The action for the next step from this step's observation."""
+        t = self.steps * self.dt             # the time of this observation (0 for reset's)
         self.steps += 1
-        t = self.steps * self.dt
         odo = np.asarray(obs["odometry"], np.float64)
         if self.decision is None:
             label, dodge, forced = self.perceive(events_of(obs["left"]), events_of(obs["right"]), odo, t)
@@ -86,6 +94,8 @@ class Dodger:
                 self._dodge = self.decision["dodge"]
         else:
             self.after_decision(obs, odo, t)
+        if self.env.render_mode is not None:
+            self.env.prediction = self.predicted_path()
         if self.action_type == "discrete":
             return int(self._dodge)
         state = QuadState(odo[:3], odo[3:], np.zeros(3))
@@ -131,7 +141,7 @@ class EKFDodger(Dodger):
         self.log = []           # (t, c, sigma, T) per step once the EKF runs
         self._normals = np.random.default_rng(12345).standard_normal((int(self.ekf_params.samples), 6))
 
-    def _track(self, ev_left, ev_right, odometry):
+    def _track(self, ev_left, ev_right, odometry, t):
         for trk, ev in zip(self.trackers, (ev_left, ev_right)):
             trk.process(ev)
         q = odometry[:3]
@@ -160,7 +170,7 @@ class EKFDodger(Dodger):
                 self._used[cam] = tr.t
 
     def perceive(self, ev_left, ev_right, odometry, t):
-        self._track(ev_left, ev_right, odometry)
+        self._track(ev_left, ev_right, odometry, t)
         ekf = self.ekf
         if not ekf.initialised or ekf.updates < self.ekf_params.min_updates or \
                 ekf.t - ekf.t_init < self.ekf_params.min_span:
@@ -175,7 +185,7 @@ class EKFDodger(Dodger):
         return label, dodge, forced
 
     def after_decision(self, obs, odometry, t) -> None:
-        self._track(events_of(obs["left"]), events_of(obs["right"]), odometry)
+        self._track(events_of(obs["left"]), events_of(obs["right"]), odometry, t)
 
     def predicted_path(self):
         ekf = self.ekf

@@ -21,9 +21,9 @@ import time
 import numpy as np
 
 
-def run_episode(env, controller, seed: int, frames: list | None = None) -> dict:
-    """One throw (see the module docstring); with ``frames`` a list, the rendered frames are appended
-    (``env.unwrapped.render_frame`` with the controller's predicted path)."""
+def run_episode(env, controller, seed: int, frame_sink=None, frame_every: int = 2) -> dict:
+    """One throw (see the module docstring); ``frame_sink(rgb)`` receives every ``frame_every``-th step's
+    picture (``env.unwrapped.render_frame`` with the controller's predicted path)."""
     u = env.unwrapped
     obs, info = env.reset(seed=int(seed))
     controller.reset(env, seed)
@@ -36,8 +36,8 @@ def run_episode(env, controller, seed: int, frames: list | None = None) -> dict:
         obs, reward, term, trunc, info = env.step(a)
         env_cpu += time.process_time() - e0
         steps += 1
-        if frames is not None:
-            frames.append(u.render_frame(controller.predicted_path()))
+        if frame_sink is not None and (steps % frame_every == 0 or term or trunc):
+            frame_sink(u.render_frame(controller.predicted_path()))
         if term or trunc:
             break
     cpu = time.process_time() - c0

@@ -14,12 +14,15 @@ so it saves, exports to plain NIR and maps to hardware like any other):
                outline does. Winner-take-all by lateral inhibition: a Conv2d covering the whole grid takes
                ``inhibition`` from every other place cell of the camera one ``dt`` later (a recurrent edge),
                so only the cells the ball keeps driving hardest fire.
+    onset      LIF (2, 32, 32): one spike per burst of a place cell: its place cell's spike, and the same
+               spike taken back one ``dt`` later (``Delay(steps=1)``, weight -1), tau 2 ms, threshold 0.5;
+               the burst's later spikes fall on the negative membrane.
     disparity  LIF (max_disparity + 1, 32, 32): coincidence cells, one per left place cell and disparity d
                (in cells): left cell (y, x) and right cell (y +- 1, x - d) together (a Conv2d over both
-               cameras' place maps; threshold 1.5, tau 2 ms). The active cells pair the two winners and
-               give their coarse disparity.
-    motion     LIF (16, 32, 32): delay-line velocity: a place cell's spike ``motion_delay`` s ago
-               (``Delay``) and its neighbour's now in one of 8 directions (two Conv2d, threshold 1.5),
+               cameras' onset maps; threshold 1.5, tau 2 ms). The active cells pair the two
+               winners and give their coarse disparity.
+    motion     LIF (16, 32, 32): delay-line velocity: an onset ``motion_delay`` s ago (``Delay``) and its
+               neighbour's onset now in one of 8 directions (two Conv2d, threshold 1.5, tau ``motion_tau``),
                channel ``8 camera + direction``: the image velocity in cells per ``motion_delay``.
 
 The ball's sub-pixel circle is read out from the act population: the spikes of act neurons within the
@@ -60,6 +63,7 @@ class SpikingParams:
     inhibition: float = 1.0
     max_disparity: int = 12              # cells
     motion_delay: float = 8e-3
+    motion_tau: float = 2e-3             # coincidence window of the motion cells
     dt: float = 1e-4                     # the recurrent (inhibition) edges deliver one dt later
     readout_tau: float = 5e-3
     readout_window: float = 64.0
@@ -105,13 +109,21 @@ def build_network(width: int = 128, height: int = 128, params: SpikingParams | N
     for cam in range(2):
         for k, (dx, dy) in enumerate(DIRECTIONS):
             w_now[cam * nk + k, 0, 1 + dy, 1 + dx] = 1.0
+    # onset: one spike per burst of a place cell (its own spike, minus itself one dt later, tau 2 ms)
+    one = np.ones((2, 1, 1, 1), np.float32)
+    net.add("onset_now", snn.Conv2d(weight=one, groups=2, bias=False))
+    net.add("onset_lag", snn.Delay(steps=1))
+    net.add("onset_inh", snn.Conv2d(weight=-one, groups=2, bias=False))
+    net.add("onset", snn.LIF(tau=2e-3, threshold=0.5))
     net.add("past", snn.Delay(seconds=p.motion_delay))
     net.add("mot_past", snn.Conv2d(weight=w_past, groups=2, bias=False))
     net.add("mot_now", snn.Conv2d(weight=w_now, padding=1, groups=2, bias=False))
-    net.add("motion", snn.LIF(tau=2e-3, threshold=1.5))
+    net.add("motion", snn.LIF(tau=p.motion_tau, threshold=1.5))
     for a, b in (("input", "act_conv"), ("act_conv", "act"), ("act", "pool"), ("pool", "place"),
-                 ("place", "inhibit"), ("place", "disp_in"), ("disp_in", "disparity"), ("place", "past"),
-                 ("past", "mot_past"), ("mot_past", "motion"), ("place", "mot_now"), ("mot_now", "motion")):
+                 ("place", "inhibit"), ("onset", "disp_in"), ("disp_in", "disparity"),
+                 ("place", "onset_now"), ("onset_now", "onset"), ("place", "onset_lag"), ("onset_lag", "onset_inh"),
+                 ("onset_inh", "onset"), ("onset", "past"),
+                 ("past", "mot_past"), ("mot_past", "motion"), ("onset", "mot_now"), ("mot_now", "motion")):
         net.connect(a, b)
     for name in ("act", "place", "disparity", "motion"):          # one Output per population read out
         net.add(f"{name}_out", snn.Output())
@@ -228,9 +240,9 @@ class SNNDodger(EKFDodger):
     def _decay_to(self, arr, t_us, tau, last):
         arr *= math.exp(-max(0.0, t_us - last) / (tau * 1e6))
 
-    def _track(self, ev_left, ev_right, odometry):
+    def _track(self, ev_left, ev_right, odometry, t):
         p = self.spiking_params
-        t_now = int(round(self.steps * self.dt * 1e6))
+        t_now = int(round(t * 1e6))
         spikes = self._run_network(ev_left, ev_right, t_now)
         horizon = t_now - self._lag_us
         for name, k in self._node.items():

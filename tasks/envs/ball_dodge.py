@@ -322,43 +322,52 @@ class BallDodgeEnv(gymnasium.Env):
         return img
 
     def _world_view(self, size: int, prediction) -> np.ndarray:
-        """Top view (z right, x down) over side view (z right, y down), metres to pixels."""
+        """Top view (z to the right, x down) over side view (z to the right, y down), metres to pixels: the
+        forward axis at one scale, the lateral axes at a scale that fits the throw."""
         import cv2
         th = self.throw
-        zmax = max(3.0, float(th.p0[2]) + 0.5) if th is not None else 6.5
         width = int(size * 1.4)
         half = size // 2
         img = np.full((size, width, 3), 250, np.uint8)
-        m2p = (width - 40) / (zmax + 1.0)
-        z0 = 20 + m2p * 1.0
-
-        def to_px(z, lateral, row0):
-            return (int(round(z0 + z * m2p)), int(round(row0 + half / 2 + lateral * m2p)))
-
-        panels = ((0, 0, "top view (x)"), (2, half, "side view (y)"))
-        traj = self.trajectory() if th is not None else None
-        for axis, row0, label in panels:
+        if th is None:
+            return img
+        traj = self.trajectory()
+        zmax = max(3.0, float(th.p0[2]) + 0.3)
+        z2p = (width - 50) / (zmax + 1.0)
+        zpx = (lambda z: int(round(30 + (z + 1.0) * z2p)))
+        for axis, row0, label in ((0, 0, "top view: x (m) across, z (m) along"), (1, half, "side view: y (m, down), z")):
+            lat = traj[:, 1 + axis]
+            ext = max(0.8, float(np.max(np.abs(lat))) + th.r_hit, abs(float(self.state.q[axis])) + th.r_hit)
+            l2p = (half / 2 - 12) / ext
+            lpx = (lambda v, r0=row0, s=l2p: int(round(r0 + half / 2 + v * s)))
             cv2.rectangle(img, (0, row0), (width - 1, row0 + half - 1), (180, 180, 180), 1)
-            cv2.putText(img, label, (6, row0 + 14), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (60, 60, 60), 1, cv2.LINE_AA)
-            if traj is None:
-                continue
-            pts = [to_px(z, lat, row0) for z, lat in zip(traj[::5, 3], traj[::5, 1 + axis])]
+            cv2.putText(img, label, (6, row0 + 14), cv2.FONT_HERSHEY_SIMPLEX, 0.38, (60, 60, 60), 1, cv2.LINE_AA)
+            for z in range(0, int(zmax) + 1):
+                cv2.line(img, (zpx(z), row0 + half - 8), (zpx(z), row0 + half - 3), (120, 120, 120), 1)
+                cv2.putText(img, f"{z}", (zpx(z) - 3, row0 + half - 10), cv2.FONT_HERSHEY_SIMPLEX, 0.3, (120, 120, 120),
+                            1, cv2.LINE_AA)
+            pts = [(zpx(z), lpx(v)) for z, v in zip(traj[::4, 3], lat[::4])]
             for a, b in zip(pts[0::2], pts[1::2]):
                 cv2.line(img, a, b, (150, 150, 150), 1, cv2.LINE_AA)
             if prediction is not None and len(prediction):
                 pr = np.asarray(prediction)
-                pp = np.array([to_px(z, lat, row0) for z, lat in zip(pr[:, 2], pr[:, axis])], np.int32)
+                pp = np.array([(zpx(z), lpx(v)) for z, v in zip(pr[:, 2], pr[:, axis])], np.int32)
                 cv2.polylines(img, [pp.reshape(-1, 1, 2)], False, (255, 140, 0), 1, cv2.LINE_AA)
             q = self.state.q
-            c = to_px(q[2], q[axis], row0)
-            cv2.circle(img, c, max(2, int(round(th.r_hit * m2p))), (0, 150, 0), 1, cv2.LINE_AA)
-            cv2.circle(img, c, max(2, int(round(self.quad.radius * m2p))), (0, 150, 0), -1, cv2.LINE_AA)
-            b = th.position(self._t_us * 1e-6)
-            cv2.circle(img, to_px(b[2], b[axis], row0), max(2, int(round(th.ball_radius * m2p))), (40, 40, 40), -1,
-                       cv2.LINE_AA)
+            c = (zpx(q[2]), lpx(q[axis]))
+            cv2.ellipse(img, c, (max(2, int(th.r_hit * z2p)), max(2, int(th.r_hit * l2p))), 0, 0, 360, (0, 150, 0), 1,
+                        cv2.LINE_AA)
+            cv2.ellipse(img, c, (max(2, int(self.quad.radius * z2p)), max(2, int(self.quad.radius * l2p))), 0, 0, 360,
+                        (0, 150, 0), -1, cv2.LINE_AA)
+            bpos = th.position(self._t_us * 1e-6)
+            cv2.ellipse(img, (zpx(bpos[2]), lpx(bpos[axis])), (max(2, int(th.ball_radius * z2p)),
+                                                                max(2, int(th.ball_radius * l2p))), 0, 0, 360,
+                        (40, 40, 40), -1, cv2.LINE_AA)
         status = "HIT" if self._hit else ("passed" if self._passed else "")
-        cv2.putText(img, f"t = {self.t * 1e3:6.1f} ms  would hit: {'yes' if th and th.would_hit else 'no'}  {status}",
-                    (6, size - 8), cv2.FONT_HERSHEY_SIMPLEX, 0.42, (0, 0, 0), 1, cv2.LINE_AA)
+        cv2.putText(img, f"t = {self.t * 1e3:6.1f} ms  would hit: {'yes' if th.would_hit else 'no'}  {status}",
+                    (6, 32), cv2.FONT_HERSHEY_SIMPLEX, 0.42, (0, 0, 0), 1, cv2.LINE_AA)
+        cv2.putText(img, "grey: true path, orange: predicted, green: quadrotor, hit radius", (6, half + 30),
+                    cv2.FONT_HERSHEY_SIMPLEX, 0.33, (60, 60, 60), 1, cv2.LINE_AA)
         return img
 
 
