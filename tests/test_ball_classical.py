@@ -100,6 +100,8 @@ def test_decision_rule():
     assert decide(Impact(0.5, np.zeros(2), 0.35, 0.1), p) == (None, False)
     assert decide(Impact(0.05, np.zeros(2), 0.25, 0.1), p) == ("hit", True)
     assert decide(None, p) == (None, False)
+    # a miss needs k_miss spreads (a missed hit costs the quadrotor): 0.6 - 3.5 * 0.1 < 0.3 waits
+    assert decide(Impact(0.5, np.zeros(2), 0.6, 0.1), EKFParams(r_safe=0.3, k_sigma=2.0, k_miss=3.5)) == (None, False)
     assert stereo_match(Track(0, 0, 60, 50, 3, 10, 8, True), Track(0, 0, 55, 50.5, 3.1, 10, 8, True))
     assert not stereo_match(Track(0, 0, 60, 50, 3, 10, 8, True), Track(0, 0, 62, 50, 3, 10, 8, True))
 
@@ -120,3 +122,36 @@ def test_ekf_converges_on_a_simulated_throw_and_decides_right():
     s = summary([rec])
     assert set(s) == {"episodes", "hit_prediction_recall_pct", "hit_prediction_precision_pct",
                       "median_decision_ms", "dodge_success_pct"}
+
+
+def test_a_miss_stands_until_a_hit_and_a_hit_is_final():
+    """Dodger.observe: "miss" is revised by a later "hit" (decision time the hit's, dodge flown), a "hit"
+    is never revised, and the decision lands in the episode's final info."""
+    from tasks.ball.controllers import Dodger
+
+    class Scripted(Dodger):
+        def __init__(self, env, script):
+            self.script = list(script)
+            super().__init__(env)
+
+        def perceive(self, ev_left, ev_right, odometry, t):
+            return self.script.pop(0) if self.script else (None, 0, False)
+
+    env = BallDodgeEnv(noise=False)
+    env.reset(seed=0)
+    none = np.empty(0, env.observation_space["left"]["events"].dtype)
+    ctl = Scripted(env, [(None, 0, False), ("miss", 0, False), ("miss", 0, True), ("hit", 2, False),
+                         ("miss", 0, False)])
+    for k in range(5):
+        ctl.observe(none, none, np.zeros(6), k * 1e-3)
+        if k == 1:
+            assert ctl.decision["label"] == "miss" and ctl._dodge == 0
+    assert ctl.decision == {"t": 3e-3, "label": "hit", "dodge": 2, "forced": False, "revised": True}
+    info = {}
+    ctl.end_episode(info)
+    assert info["decision"]["label"] == "hit"
+    fixed = Scripted(env, [("miss", 0, False), ("hit", 1, False)])
+    fixed.revise_miss = False
+    for k in range(2):
+        fixed.observe(none, none, np.zeros(6), k * 1e-3)
+    assert fixed.decision["label"] == "miss" and not fixed.decision["revised"]

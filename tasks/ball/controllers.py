@@ -4,8 +4,10 @@ it will hit, and dodge.
 ``Dodger`` is the common part: it reads each step's observation (events per camera, the quadrotor's own
 odometry), keeps the time (steps x control period), flies the decision (hover, or a dodge with
 ``quadrotor.dodge_command``, as an acceleration or as the discrete action) and records the decision:
-``decision = {"t": s, "label": "hit" | "miss", "dodge": 0..3, "forced": bool}`` at the time of the
-observation that produced it (sensor time). The decision is final. Subclasses implement
+``decision = {"t": s, "label": "hit" | "miss", "dodge": 0..3, "forced": bool, "revised": bool}`` at the
+time of the observation that produced it (sensor time). A "hit" is final and flown at once; a "miss" costs
+nothing while the quadrotor hovers, so the controller keeps watching and a later "hit" replaces it
+(``revised``; the decision time is then the hit's). Subclasses implement
 ``perceive(events_left, events_right, odometry) -> (label or None, dodge, forced)``.
 
 ``EKFDodger`` is the classical baseline: ``tracker.BallTracker`` per camera, stereo matching and
@@ -48,6 +50,8 @@ class Dodger:
     """Base of the BallDodge-v0 controllers (see the module docstring)."""
 
     name = "dodger"
+    #: a "miss" stands only until the prediction turns to "hit" (``observe``)
+    revise_miss = True
 
     def __init__(self, env=None):
         self.decision = None
@@ -86,14 +90,7 @@ class Dodger:
         t = self.steps * self.dt             # the time of this observation (0 for reset's)
         self.steps += 1
         odo = np.asarray(obs["odometry"], np.float64)
-        if self.decision is None:
-            label, dodge, forced = self.perceive(events_of(obs["left"]), events_of(obs["right"]), odo, t)
-            if label is not None:
-                self.decision = {"t": t, "label": label, "dodge": int(dodge) if label == "hit" else 0,
-                                 "forced": bool(forced)}
-                self._dodge = self.decision["dodge"]
-        else:
-            self.after_decision(obs, odo, t)
+        self.observe(events_of(obs["left"]), events_of(obs["right"]), odo, t)
         if self.env.render_mode is not None:
             self.env.prediction = self.predicted_path()
         if self.action_type == "discrete":
@@ -103,6 +100,21 @@ class Dodger:
         m = self.quad.max_command
         return np.clip(a, -m, m).astype(np.float32)
 
+    def observe(self, ev_left, ev_right, odometry, t) -> None:
+        """One step's perception and the decision it may bring (``act`` without the action; replays of
+        recorded hovering episodes call it directly). Until a "hit" is decided the controller keeps
+        perceiving: a "miss" costs nothing while the quadrotor hovers, so it stands only until the
+        prediction turns to "hit" (then the decision is the hit, at its time, ``revised`` True); a "hit"
+        is final and flown at once."""
+        if self.decision is None or (self.decision["label"] == "miss" and self.revise_miss):
+            label, dodge, forced = self.perceive(ev_left, ev_right, odometry, t)
+            if label is not None and (self.decision is None or label == "hit"):
+                self.decision = {"t": t, "label": label, "dodge": int(dodge) if label == "hit" else 0,
+                                 "forced": bool(forced), "revised": self.decision is not None}
+                self._dodge = self.decision["dodge"]
+        else:
+            self.after_decision(ev_left, ev_right, odometry, t)
+
     # -- for subclasses ---------------------------------------------------------------------------------
     def reset_perception(self) -> None:
         pass
@@ -110,8 +122,8 @@ class Dodger:
     def perceive(self, ev_left, ev_right, odometry, t):
         raise NotImplementedError
 
-    def after_decision(self, obs, odometry, t) -> None:
-        """Called on the steps after the decision (trackers may keep running for the pictures)."""
+    def after_decision(self, ev_left, ev_right, odometry, t) -> None:
+        """Called on the steps after a final decision (trackers may keep running for the pictures)."""
 
     def reach(self, dodge: int, T: float) -> float:
         ts, table, _ = self._reach
@@ -184,8 +196,8 @@ class EKFDodger(Dodger):
         dodge = choose_dodge(imp.m, imp.T, self.reach) if label == "hit" else 0
         return label, dodge, forced
 
-    def after_decision(self, obs, odometry, t) -> None:
-        self._track(events_of(obs["left"]), events_of(obs["right"]), odometry, t)
+    def after_decision(self, ev_left, ev_right, odometry, t) -> None:
+        self._track(ev_left, ev_right, odometry, t)
 
     def predicted_path(self):
         ekf = self.ekf
@@ -194,4 +206,10 @@ class EKFDodger(Dodger):
         return ekf.path(ekf.t + max(ekf.x[2], 0.0) / -ekf.x[5] + 0.05)
 
 
-__all__ = ["Dodger", "EKFDodger", "reach_table", "events_of"]
+def make_ekf(env=None, **options) -> EKFDodger:
+    """The classical controller of ``BallDodge-v0`` (``TaskSpec.controllers["ekf"]``): options
+    ``tracker`` and ``ekf`` (dicts of ``TrackerParams`` / ``EKFParams`` fields)."""
+    return EKFDodger(env, **options)
+
+
+__all__ = ["Dodger", "EKFDodger", "make_ekf", "reach_table", "events_of"]

@@ -22,7 +22,8 @@ as ``1/Vz``, so a linearised covariance of ``c`` is badly overconfident; instead
 state's Gaussian (common random numbers, so runs are deterministic), those whose forward speed lies
 outside the throws' known ``speed_range`` dropped, and ``c`` is their median closest approach, ``sigma``
 the half-width of the central 68 % of their crossing points along ``m`` (robust to the heavy tail of paths
-with a small ``Vz``). Hit when ``c + k sigma < r_safe``, miss when ``c - k sigma > r_safe``, else wait; when the mean path is due within ``t_force`` s (no time left to wait) the mean decides. The
+with a small ``Vz``). Hit when ``c + k_sigma sigma < r_safe``, miss when ``c - k_miss sigma > r_safe`` (a
+larger factor: a hit taken for a miss costs the quadrotor, a miss taken for a hit only a dodge), else wait; when the mean path is due within ``t_force`` s (no time left to wait) the mean decides. The
 dodge: left, right or up, whichever leaves the largest miss distance after the displacement the
 quadrotor reaches in ``T``.
 """
@@ -49,7 +50,8 @@ class EKFParams:
     prior_sigma: tuple = (5.0, 5.0, 7.5)     # m/s; 7.5: the spread of a uniform 5-30 m/s
     use_radius: bool = True
     r_safe: float = 0.31                    # decision radius (m): the hit radius by default
-    k_sigma: float = 1.25
+    k_sigma: float = 1.25                   # a hit when c + k_sigma sigma < r_safe
+    k_miss: float = 2.0                     # a miss when c - k_miss sigma > r_safe (a missed hit costs more)
     t_force: float = 0.17                   # s: decide on the mean when the ball is closer in time
     min_updates: int = 4
     min_span: float = 4e-3                  # s of measurements before any decision
@@ -231,14 +233,14 @@ def predict_impact(x, P, quad_pos, gravity: float = GRAVITY, normals=None,
 
 def decide(imp: Impact | None, params: EKFParams):
     """"hit", "miss" or None (wait) for an impact prediction, and whether the deadline forced it: hit when
-    ``c + k sigma < r_safe``, miss when ``c - k sigma > r_safe``; when the mean path meets the plane within
-    ``t_force`` s, the mean's ``c < r_safe``."""
+    ``c + k_sigma sigma < r_safe``, miss when ``c - k_miss sigma > r_safe``; when the mean path meets the
+    plane within ``t_force`` s, the mean's ``c < r_safe``."""
     if imp is None:
         return None, False
     p = params
     if imp.c + p.k_sigma * imp.sigma < p.r_safe:
         return "hit", False
-    if imp.c - p.k_sigma * imp.sigma > p.r_safe:
+    if imp.c - p.k_miss * imp.sigma > p.r_safe:
         return "miss", False
     if imp.T < p.t_force:
         return ("hit" if imp.c < p.r_safe else "miss"), True

@@ -340,4 +340,11 @@ class SNNDodger(EKFDodger):
         return v * self.spiking_params.cell / self.spiking_params.motion_delay
 
 
-__all__ = ["SpikingParams", "build_network", "stereo_input", "decode_circle", "SNNDodger", "DIRECTIONS"]
+def make_spiking(env=None, **options) -> SNNDodger:
+    """The spiking controller of ``BallDodge-v0`` (``TaskSpec.controllers["snn"]``): options ``spiking``
+    (a dict of ``SpikingParams`` fields), ``ekf`` (of ``EKFParams``), ``min_events``, ``min_directions``."""
+    return SNNDodger(env, **options)
+
+
+__all__ = ["SpikingParams", "build_network", "stereo_input", "decode_circle", "SNNDodger", "make_spiking",
+           "DIRECTIONS"]
