@@ -2,7 +2,8 @@
 and the environment's speed (JSON lines).
 
 For each controller (``snn``: ``tasks.ball.spiking.SNNDodger``; ``ekf``: ``tasks.ball.controllers.EKFDodger``)
-every throw of seeds ``--seed`` .. ``--seed + --throws - 1`` is played in closed loop (``run_episode``):
+every throw of seeds ``--seed`` .. ``--seed + --throws - 1`` is played in closed loop (``run_episode``, the
+task runner's episode, as ``snn task run`` plays it):
 one JSON line per controller with the issue's five figures (``summary_json``), the details (counts,
 accuracy, forced decisions, 90th percentile of the decision time, hits per throw-speed bin) and its CPU
 figures; then one line for the environment alone (hovering, no controller): simulated seconds per CPU

@@ -9,7 +9,7 @@ time around the defaults (``tasks.ball.tracker.TrackerParams``, ``tasks.ball.ekf
 - ``activity_tau`` (activity decay of the clusters, s), ``n_directions`` (directional activities; a ball
   needs 5/8 of them, scaled), ``tracker_radius`` (px);
 - ``r_safe`` (decision radius, m; the hit radius is 0.31 m), ``k_sigma`` (how many spreads of the
-  predicted crossing must clear r_safe);
+  predicted crossing must lie inside r_safe for a hit), ``k_miss`` (outside it, for a miss);
 - the spiking tracker's controller (``snn``) on the same throws, for reference.
 
 Each line: the changed parameter and value, ``hit_prediction_recall_pct``, ``hit_prediction_precision_pct``,
@@ -36,7 +36,7 @@ from tasks.envs.ball_dodge import BallDodgeEnv, events_from_obs  # noqa: E402
 SWEEP = {
     "tracker": {"activity_tau": [2e-3, 5e-3, 10e-3, 20e-3], "n_directions": [4, 8, 16],
                 "tracker_radius": [4.0, 6.0, 10.0]},
-    "ekf": {"r_safe": [0.26, 0.31, 0.36], "k_sigma": [1.0, 1.25, 1.5, 2.0]},
+    "ekf": {"r_safe": [0.26, 0.31, 0.36], "k_sigma": [0.5, 1.0, 1.5], "k_miss": [0.5, 1.0, 2.0]},
 }
 
 
@@ -57,18 +57,18 @@ def record(env, seeds):
 
 
 def replay(env, ctl, recs):
-    """The decisions of ``ctl`` on recorded throws: [(would_hit, label, decision_ms)]."""
+    """The decisions of ``ctl`` on recorded throws: [(would_hit, label, decision_ms)], as ``Dodger.observe``
+    makes them in the loop (a miss stands until a hit; the replay stops at a hit, which is final)."""
     out = []
     for r in recs:
         ctl.reset(env)
-        label, ms = None, None
         for k, (evl, evr, odo) in enumerate(r["steps"], start=1):
-            t = k * env.dt
-            lab, _, _ = ctl.perceive(evl, evr, np.asarray(odo, np.float64), t)
-            if lab is not None:
-                label, ms = lab, (t - r["first"]) * 1e3 if r["first"] >= 0 else None
+            ctl.observe(evl, evr, np.asarray(odo, np.float64), k * env.dt)
+            if ctl.decision is not None and ctl.decision["label"] == "hit":
                 break
-        out.append((r["would_hit"], label, ms))
+        d = ctl.decision
+        ms = (d["t"] - r["first"]) * 1e3 if d is not None and r["first"] >= 0 else None
+        out.append((r["would_hit"], d and d["label"], ms))
     return out
 
 

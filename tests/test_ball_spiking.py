@@ -12,7 +12,7 @@ import snn
 from encoders.events import make_events
 from snn.engines.event import EventEngine, spikes_to_raster
 from tasks.ball.evaluate import run_episode
-from tasks.ball.report import plots_compare, run, summary, summary_json
+from tasks.ball.report import plots_compare, summary, summary_json
 from tasks.ball.spiking import DIRECTIONS, SNNDodger, SpikingParams, build_network, stereo_input
 from tasks.envs.ball_dodge import BallDodgeEnv, events_from_obs
 
@@ -33,11 +33,42 @@ def test_network_is_plain_layers_and_round_trips_through_nir(tmp_path):
             assert np.array_equal(back.nodes[name].weight, node.weight), name
     assert {(e.src, e.dst) for e in back.edges} == {(e.src, e.dst) for e in net.edges}
     assert [e for e in back.edges if e.recurrent] == [e for e in net.edges if e.recurrent]
-    env, l, r = _episode_events(5, 60)
-    x = stereo_input(l, r)
-    a = EventEngine(net, record=["place", "disparity"]).run(x)
-    b = EventEngine(back, record=["place", "disparity"]).run(x)
+    # the read-back network runs: the same spikes as the original on a 32 x 32 pair (a drifting blob)
+    p = SpikingParams(max_disparity=3, motion_delay=1e-3)
+    small = build_network(32, 32, p)
+    small_back = snn.from_nir(small.to_nir(strict=True), dt=small.dt)
+    x = stereo_input(*_blobs(600), 32, 32)
+    a = EventEngine(small, record=["place", "disparity", "motion"]).run(x)
+    b = EventEngine(small_back, record=["place", "disparity", "motion"]).run(x)
     assert len(a) > 10 and np.array_equal(a, b)
+
+
+def _blobs(n_ev, seed=0):
+    """Events of a blob drifting right across a 32 x 32 pair, 4 px further left in the right camera."""
+    rng = np.random.default_rng(seed)
+    t = np.sort(rng.integers(0, 6000, n_ev))
+    cx = 8 + t / 6000 * 12
+    x = np.clip(np.rint(cx + rng.normal(0, 1.2, n_ev)), 0, 31).astype(int)
+    y = np.clip(np.rint(16 + rng.normal(0, 1.2, n_ev)), 0, 31).astype(int)
+    cam = rng.integers(0, 2, n_ev)
+    x = np.clip(x - 4 * cam, 0, 31)
+    p = rng.integers(0, 2, n_ev)
+    return [make_events(t[cam == c], x[cam == c], y[cam == c], p[cam == c]) for c in range(2)]
+
+
+def test_network_maps_onto_spinnaker():
+    """``hw.mapping.map_network``: the whole stereo tracker on SpiNNaker 1, every neuron placed (the count is
+    the layers' sizes: one act neuron per pixel and camera, place and onset cells per camera, one disparity
+    unit per left cell and disparity, 8 motion directions per camera and cell)."""
+    from hw.mapping import map_network
+    p = SpikingParams()
+    net = build_network(params=p)
+    m = map_network(net, "spinnaker1")
+    s = m.summary()
+    cells = 32 * 32
+    expected = 2 * 128 * 128 + 2 * cells + 2 * cells + (p.max_disparity + 1) * cells + 2 * len(DIRECTIONS) * cells
+    assert s["fits"] and s["neurons"] == expected
+    assert s["cores"] >= expected / 256 and s["chips"] >= 1
 
 
 def _episode_events(seed, steps, noise=True, **kw):
@@ -148,16 +179,27 @@ def test_snn_controller_decides_and_dodges_and_the_report_counts_it(tmp_path):
     assert all(os.path.getsize(f) > 5000 for f in files)
 
 
-def test_run_writes_the_video_plots_and_summary(tmp_path):
-    out = run("ekf", episodes=2, seed=1019, out_dir=str(tmp_path), log=lambda *a: None,
-              env_kwargs={"throws": {"distance": (3.0, 3.5), "speed": (25.0, 30.0)}})
-    names = sorted(os.path.basename(f) for f in out["files"])
-    assert names == ["accuracy_vs_speed.png", "decision_time.png", "episode.mp4", "episodes.json", "summary.json"]
+def test_snn_task_run_writes_the_video_plots_and_summary(tmp_path, capsys):
+    """``snn task run BallDodge-v0`` (the shared task CLI and runner): MP4 of world and both event views,
+    the two PNG plots, the runner's summary.json and dodge_summary.json with exactly the five figures."""
     import cv2
-    cap = cv2.VideoCapture(str(tmp_path / "episode.mp4"))
-    assert cap.get(cv2.CAP_PROP_FRAME_COUNT) > 20
+    from mahowald.cli import main
+    d = tmp_path / "run"
+    assert main(["task", "run", "BallDodge-v0", "--controller", "ekf", "--episodes", "2", "--seed", "1019",
+                 "--fps", "500", "--no-progress", "--env-arg", 'throws={"distance": [3.0, 3.5], "speed": [25.0, 30.0]}',
+                 "--out", str(d)]) == 0
+    assert "BallDodge-v0 ekf: 2 episode(s)" in capsys.readouterr().out
+    s = json.loads((d / "summary.json").read_text())
+    assert s["env"] == "BallDodge-v0" and len(s["episodes"]) == 2 and "dodge_success_pct" in s
+    assert {"episode.mp4", "decision_time.png", "accuracy_vs_speed.png", "dodge_summary.json",
+            "throws.json"} <= set(s["files"])
+    five = json.loads((d / "dodge_summary.json").read_text())
+    assert set(five) == {"episodes", "hit_prediction_recall_pct", "hit_prediction_precision_pct",
+                         "median_decision_ms", "dodge_success_pct"}
+    assert five["episodes"] == 2 and five["dodge_success_pct"] == s["dodge_success_pct"]
+    throws = json.loads((d / "throws.json").read_text())
+    assert [t["seed"] for t in throws] == [1019, 1020] and all(t["label"] in ("hit", "miss") for t in throws)
+    cap = cv2.VideoCapture(str(d / "episode.mp4"))
+    assert cap.get(cv2.CAP_PROP_FRAME_COUNT) >= 5      # the runner draws a frame every 20 ms of the ~0.14 s
     ok, frame = cap.read()
     assert ok and frame.shape[1] > 3 * 128 * 3
-    with open(tmp_path / "summary.json") as f:
-        assert set(json.load(f)) == {"episodes", "hit_prediction_recall_pct", "hit_prediction_precision_pct",
-                                     "median_decision_ms", "dodge_success_pct"}

@@ -18,14 +18,15 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..envs.camera import events_from_obs
+from ..envs.controller import Controller
 from .ekf import BallEKF, EKFParams, choose_dodge, decide, predict_impact, stereo_match
 from .quadrotor import DODGE_NAMES, QuadState, advance, dodge_command, thrust_command
 from .tracker import BallTracker, TrackerParams
 
 
 def events_of(cam_obs) -> np.ndarray:
-    """One camera's observation as an event record (``tasks.envs.ball_dodge.events_from_obs``)."""
-    from ..envs.ball_dodge import events_from_obs
+    """One camera's observation as an event record (``tasks.envs.events_from_obs``)."""
     return events_from_obs(cam_obs)
 
 
@@ -46,8 +47,8 @@ def reach_table(quad, t_max: float = 1.0, dt: float = 1e-3, delay: float = 1e-3)
     return ts, table
 
 
-class Dodger:
-    """Base of the BallDodge-v0 controllers (see the module docstring)."""
+class Dodger(Controller):
+    """Base of the BallDodge-v0 controllers (see the module docstring); a ``tasks.envs.Controller``."""
 
     name = "dodger"
     #: a "miss" stands only until the prediction turns to "hit" (``observe``)

@@ -22,8 +22,11 @@ as ``1/Vz``, so a linearised covariance of ``c`` is badly overconfident; instead
 state's Gaussian (common random numbers, so runs are deterministic), those whose forward speed lies
 outside the throws' known ``speed_range`` dropped, and ``c`` is their median closest approach, ``sigma``
 the half-width of the central 68 % of their crossing points along ``m`` (robust to the heavy tail of paths
-with a small ``Vz``). Hit when ``c + k_sigma sigma < r_safe``, miss when ``c - k_miss sigma > r_safe`` (a
-larger factor: a hit taken for a miss costs the quadrotor, a miss taken for a hit only a dodge), else wait; when the mean path is due within ``t_force`` s (no time left to wait) the mean decides. The
+with a small ``Vz``). Hit when ``c + k_sigma sigma < r_safe``, miss when ``c - k_miss sigma > r_safe``, else
+wait; when the mean path is due within ``t_force`` s (no time left to wait) the mean decides. A hit is
+final (the dodge is flown at once); a miss costs nothing while the quadrotor hovers, so the controllers
+keep watching and a later hit replaces it (``controllers.Dodger.observe``): ``k_miss`` can be small and
+the misses quick, while ``k_sigma`` sets the precision of the dodges (``benchmarks/sweep_ball_ekf.py``). The
 dodge: left, right or up, whichever leaves the largest miss distance after the displacement the
 quadrotor reaches in ``T``.
 """
@@ -50,8 +53,8 @@ class EKFParams:
     prior_sigma: tuple = (5.0, 5.0, 7.5)     # m/s; 7.5: the spread of a uniform 5-30 m/s
     use_radius: bool = True
     r_safe: float = 0.31                    # decision radius (m): the hit radius by default
-    k_sigma: float = 1.25                   # a hit when c + k_sigma sigma < r_safe
-    k_miss: float = 2.0                     # a miss when c - k_miss sigma > r_safe (a missed hit costs more)
+    k_sigma: float = 1.0                    # a hit when c + k_sigma sigma < r_safe (final: the dodge is flown)
+    k_miss: float = 0.5                     # a miss when c - k_miss sigma > r_safe (revised by a later hit)
     t_force: float = 0.17                   # s: decide on the mean when the ball is closer in time
     min_updates: int = 4
     min_span: float = 4e-3                  # s of measurements before any decision

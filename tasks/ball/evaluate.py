@@ -3,9 +3,9 @@
 ``run_episode(env, controller, seed)`` plays one throw and returns a record (a dict):
 ``seed``, the throw (``speed``, ``distance``, ``closest``, ``flight_time``), ``would_hit``, ``hit``,
 ``first_ball_event_t`` (s, the ball's first event in either camera, sensor time), the decision
-(``decision_t``, ``label``, ``dodge``, ``forced``; None without one) and ``decision_ms``, the decision's time
-after the first ball event (what the thesis calls the decision time), plus ``steps``, ``sim_s`` and
-``cpu_s`` (process time of the whole step loop, controller included) and ``env_cpu_s`` (the env alone).
+(``decision_t``, ``label``, ``dodge``, ``forced``, ``revised``; None without one) and ``decision_ms``, the
+decision's time after the first ball event (what the thesis calls the decision time), plus ``sim_s``,
+``cpu_s`` (thread CPU time of controller and environment) and ``env_cpu_s`` (the environment alone).
 A missing decision counts as "miss" (no dodge).
 
 ``summary(records)`` gives the issue's figures: ``episodes``, ``hit_prediction_recall_pct`` (would-be hits
@@ -16,43 +16,17 @@ did not hit).
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 
 
-def run_episode(env, controller, seed: int, frame_sink=None, frame_every: int = 2) -> dict:
-    """One throw (see the module docstring); ``frame_sink(rgb)`` receives every ``frame_every``-th step's
-    picture (``env.unwrapped.render_frame`` with the controller's predicted path)."""
-    u = env.unwrapped
-    obs, info = env.reset(seed=int(seed))
-    controller.reset(env, seed)
-    c0 = time.process_time()
-    env_cpu = 0.0
-    steps = 0
-    while True:
-        a = controller.act(obs, info)
-        e0 = time.process_time()
-        obs, reward, term, trunc, info = env.step(a)
-        env_cpu += time.process_time() - e0
-        steps += 1
-        if frame_sink is not None and (steps % frame_every == 0 or term or trunc):
-            frame_sink(u.render_frame(controller.predicted_path()))
-        if term or trunc:
-            break
-    cpu = time.process_time() - c0
-    th = u.throw
-    d = controller.decision
-    first = float(info["first_ball_event_t"])
-    rec = {"seed": int(seed), "speed": th.speed, "distance": th.distance, "closest": th.closest,
-           "flight_time": th.flight_time, "would_hit": bool(info["would_hit"]), "hit": bool(info["hit"]),
-           "first_ball_event_t": first, "steps": steps, "sim_s": steps * u.dt, "cpu_s": cpu, "env_cpu_s": env_cpu,
-           "decision_t": None, "label": None, "dodge": 0, "forced": False, "decision_ms": None}
-    if d is not None:
-        rec.update(decision_t=d["t"], label=d["label"], dodge=d["dodge"], forced=d["forced"])
-        if first >= 0:
-            rec["decision_ms"] = (d["t"] - first) * 1e3
-    return rec
+def run_episode(env, controller, seed: int, video: str | None = None, fps: float = 500.0) -> dict:
+    """One throw (see the module docstring), played by the task runner (``tasks.envs.runner.run_episode``;
+    ``video``: write it as MP4 there, a frame every ``1/fps`` s of simulated time, ``env`` made with
+    ``render_mode="rgb_array"``), as a flat record (``tasks.ball.report.rows``)."""
+    from ..envs.runner import run_episode as play
+    from .report import rows
+    return rows([play(env, controller, seed=int(seed), record=False, video=video, fps=fps)])[0]
 
 
 def evaluate(env, controller, seeds, progress: bool = False) -> list[dict]:

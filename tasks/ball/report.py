@@ -8,10 +8,14 @@
 - ``summary(records, env)``: the task runner's summary (``success`` per episode: a would-be hit dodged or
   a miss left alone; the metric ``dodge_success_pct``; the other figures as extras);
 - ``plots(records, env, out_dir, label)``: ``decision_time.png`` (histogram of the decision time after the
-  ball's first event, hits and misses stacked, median marked) and ``accuracy_vs_speed.png`` (correct
-  predictions per throw-speed bin, with the counts), one figure per controller or several overlaid
-  (``plots_compare``);
-- ``run(controller, episodes, seed, out_dir)``: the whole ``snn task run`` job without the command line.
+  ball's first event per controller, median marked, the 15 ms target drawn) and ``accuracy_vs_speed.png``
+  (correct predictions per throw-speed bin, with the counts), one controller or several overlaid
+  (``plots_compare``), plus ``dodge_summary.json`` (``summary_json``) and ``throws.json`` (``rows``).
+
+``snn task run BallDodge-v0 --controller snn|ekf --episodes N --out DIR`` (``tasks.envs.runner`` and
+``mahowald.cli.task``, shared with the other tasks) writes ``episode.mp4`` (the first throw: world views
+with the true and predicted paths, both cameras' events), the runner's ``summary.json`` (``dodge_success_pct``
+at the top, the other figures under ``summary``) and the files of ``plots``.
 """
 from __future__ import annotations
 
@@ -39,7 +43,7 @@ def _row(rec) -> dict:
             "closest": th.get("closest"), "flight_time": th.get("flight_time"),
             "would_hit": bool(info.get("would_hit")), "hit": bool(info.get("hit")), "first_ball_event_t": first,
             "decision_t": t, "label": d.get("label"), "dodge": d.get("dodge", 0), "forced": d.get("forced", False),
-            "decision_ms": (t - first) * 1e3 if t is not None and first >= 0 else None,
+            "revised": d.get("revised", False), "decision_ms": (t - first) * 1e3 if t is not None and first >= 0 else None,
             "sim_s": rec.sim_s, "cpu_s": rec.controller_cpu_s + rec.env_cpu_s, "env_cpu_s": rec.env_cpu_s}
 
 
@@ -157,8 +161,14 @@ def accuracy_vs_speed(series: dict, path: str, title: str = "") -> str:
 
 
 def plots(records, env, out_dir: str, label: str = "controller") -> list[str]:
-    """The task runner's plots: the decision-time histogram and the accuracy against speed (PNG)."""
-    return plots_compare({label: rows(records)}, out_dir)
+    """What ``snn task run BallDodge-v0`` writes beside its ``summary.json`` and MP4: the decision-time
+    histogram and the accuracy against speed (PNG), ``dodge_summary.json`` (exactly the five figures) and
+    ``throws.json`` (one row per throw)."""
+    rs = rows(records)
+    files = plots_compare({label: rs}, out_dir)
+    files.append(write_json(os.path.join(out_dir, "dodge_summary.json"), summary_json(rs)))
+    files.append(write_json(os.path.join(out_dir, "throws.json"), rs))
+    return files
 
 
 def plots_compare(series: dict, out_dir: str) -> list[str]:
@@ -168,100 +178,24 @@ def plots_compare(series: dict, out_dir: str) -> list[str]:
             accuracy_vs_speed(series, os.path.join(out_dir, "accuracy_vs_speed.png"))]
 
 
-# -- the run job ---------------------------------------------------------------------------------------
+# -- files ---------------------------------------------------------------------------------------------
 def write_json(path: str, obj) -> str:
-    tmp = path + ".tmp"
-    with open(tmp, "w") as f:
+    """``obj`` (NaN -> null) as JSON at ``path``, atomically (``encoders._atomic``)."""
+    from encoders import _atomic
+    with _atomic.atomic_output(path) as tmp, open(tmp, "w") as f:
         json.dump(clean(obj), f, indent=1)
-    os.replace(tmp, path)
     return path
 
 
-class VideoSink:
-    """RGB frames to an MP4 (OpenCV's MPEG-4 writer) as they come, written to a temporary name and moved
-    into place by ``close`` (``abort`` removes it)."""
-
-    def __init__(self, path: str, fps: float):
-        self.path, self.fps, self._vw, self.frames = path, float(fps), None, 0
-        self._tmp = path + ".part.mp4"
-
-    def __call__(self, frame) -> None:
-        import cv2
-        if self._vw is None:
-            h, w = frame.shape[:2]
-            self._vw = cv2.VideoWriter(self._tmp, cv2.VideoWriter_fourcc(*"mp4v"), self.fps, (w, h))
-            if not self._vw.isOpened():
-                raise OSError(f"{self.path}: OpenCV cannot open a video writer here")
-        self._vw.write(np.ascontiguousarray(frame[:, :, ::-1]))
-        self.frames += 1
-
-    def close(self) -> str:
-        if self._vw is None:
-            raise ValueError(f"{self.path}: no frames were written")
-        self._vw.release()
-        os.replace(self._tmp, self.path)
-        return self.path
-
-    def abort(self) -> None:
-        if self._vw is not None:
-            self._vw.release()
-        if os.path.exists(self._tmp):
-            os.remove(self._tmp)
-
-
-def run(controller: str = "snn", episodes: int = 10, seed: int = 0, out_dir: str = "balldodge_out",
-        env_kwargs: dict | None = None, controller_options: dict | None = None, video: bool = True,
-        slow_motion: float = 10.0, progress: bool = False, log=print) -> dict:
-    """Play ``episodes`` seeded throws (seeds ``seed``...) with ``controller`` ("snn" or "ekf") and write
-    ``OUT/episode.mp4`` (the first throw that would hit, else the first: world view, both event views and
-    the predicted path, ``slow_motion`` times slower than real time), ``OUT/decision_time.png``,
-    ``OUT/accuracy_vs_speed.png``, ``OUT/summary.json`` (the five figures) and ``OUT/episodes.json`` (one
-    row per throw). Returns {"summary", "rows", "files"}."""
-    from ..envs.ball_dodge import BallDodgeEnv
-    from .evaluate import run_episode
-    if episodes < 1:
-        raise ValueError("episodes must be at least 1")
-    ctl = make_controller(controller, **(controller_options or {}))
-    env = BallDodgeEnv(**(env_kwargs or {}))
-    os.makedirs(out_dir, exist_ok=True)
-    seeds = list(range(int(seed), int(seed) + int(episodes)))
-    it = seeds
-    if progress:
-        from tqdm import tqdm
-        it = tqdm(seeds, desc=f"BallDodge-v0 {controller}", unit="throw", leave=False)
-    recs = [run_episode(env, ctl, s) for s in it]
-    files = []
-    if video:
-        pick = next((r["seed"] for r in recs if r["would_hit"]), recs[0]["seed"])
-        venv = BallDodgeEnv(**{**(env_kwargs or {}), "render_mode": "rgb_array"})
-        every = max(1, int(round(2e-3 / venv.dt)))                 # a frame every 2 ms of simulated time
-        sink = VideoSink(os.path.join(out_dir, "episode.mp4"), 1.0 / (venv.dt * every) / slow_motion)
-        try:
-            run_episode(venv, ctl, pick, frame_sink=sink, frame_every=every)
-        except BaseException:
-            sink.abort()
-            raise
-        files.append(sink.close())
-    files += plots_compare({controller: recs}, out_dir)
-    summ = summary_json(recs)
-    files.append(write_json(os.path.join(out_dir, "summary.json"), summ))
-    files.append(write_json(os.path.join(out_dir, "episodes.json"), recs))
-    log(f"BallDodge-v0 {controller}: {len(recs)} throws, recall {summ['hit_prediction_recall_pct']} %, "
-        f"precision {summ['hit_prediction_precision_pct']} %, median decision {summ['median_decision_ms']} ms, "
-        f"dodged {summ['dodge_success_pct']} % of would-be hits")
-    return {"summary": summ, "rows": recs, "files": files}
-
-
 def make_controller(name: str, env=None, **options):
-    """The controller ``name``: "snn" (``spiking.SNNDodger``) or "ekf" (``controllers.EKFDodger``)."""
-    if name == "snn":
-        from .spiking import SNNDodger
-        return SNNDodger(env, **options)
-    if name == "ekf":
-        from .controllers import EKFDodger
-        return EKFDodger(env, **options)
-    raise ValueError(f"unknown controller {name!r} for BallDodge-v0 (known: snn, ekf)")
+    """The controller ``name`` of the task (``snn``: ``spiking.SNNDodger``, ``ekf``:
+    ``controllers.EKFDodger``), as ``tasks.envs.make_controller`` builds it."""
+    from ..envs.registry import get_task, load
+    spec = get_task("BallDodge-v0")
+    if name not in spec.controllers:
+        raise ValueError(f"unknown controller {name!r} for BallDodge-v0 (known: {', '.join(spec.controllers)})")
+    return load(spec.controllers[name])(env, **options)
 
 
 __all__ = ["rows", "summary", "summary_json", "plots", "plots_compare", "decision_histogram", "accuracy_vs_speed",
-           "run", "make_controller", "VideoSink", "write_json"]
+           "make_controller", "write_json"]

@@ -47,6 +47,15 @@ register_task(TaskSpec(
     metric="mean_abs_lateral_error",
 ))
 
+register_task(TaskSpec(
+    name="BallDodge-v0",
+    entry_point="tasks.envs.ball_dodge:BallDodgeEnv",
+    description="quadrotor with a stereo DVS128 pair dodging a ball thrown from 3-6 m at 5-30 m/s; 1 kHz",
+    controllers={"snn": "tasks.ball.spiking:make_spiking", "ekf": "tasks.ball.controllers:make_ekf"},
+    report="tasks.ball.report",
+    metric="dodge_success_pct",
+))
+
 _LAZY = {
     "DVSEnv": ("tasks.envs.base", "DVSEnv"),
     "EventCamera": ("tasks.envs.camera", "EventCamera"),

@@ -37,6 +37,13 @@ after ``max_seconds``. Reward: -1 at a hit, +1 when the ball has passed without 
 ``throw`` (its parameters, ``Throw.as_dict``) and ``trajectory`` (float64 (256, 4): t (s), x, y, z (m) of the
 ball at evenly spaced times from 0 to its crossing of the quadrotor's plane plus 50 ms).
 
+Registration: ``tasks.envs`` registers it with a ``TaskSpec`` (controllers ``snn``: ``tasks.ball.spiking``,
+``ekf``: ``tasks.ball.controllers``; report ``tasks.ball.report``; metric ``dodge_success_pct``), so
+``gymnasium.make("mahowald/BallDodge-v0")``, ``tasks.envs.runner`` and ``snn task list|run|eval BallDodge-v0``
+work as for the other tasks. It follows their contract (gymnasium's checker, seeding, events or frames
+observations, ``control_hz``, ``render_mode="rgb_array"``, ``info`` with ``t``, ``events`` and
+``events_dropped``) but is not a ``DVSEnv``: that base drives one camera, this world two behind USB links.
+
 Seeding: ``reset(seed=s)`` draws the throw first and then the two pixel arrays' seeds from gymnasium's
 ``np_random``: the same seed gives the same throw, the same events and the same episode
 (``tasks.ball.throws.sample_throws(params, s, n)`` lists the throws of seeds ``s .. s+n-1``).
@@ -56,6 +63,8 @@ from ..ball.rig import CAMERAS, StereoRig
 from ..ball.sensor import StereoDVS
 from ..ball.throws import Throw, ThrowParams
 from ..ball.usb import UsbParams
+from .base import check_action
+from .camera import events_from_obs
 
 ENV_ID = "mahowald/BallDodge-v0"
 OBS_TYPES = ("events", "frames")
@@ -187,13 +196,7 @@ class BallDodgeEnv(gymnasium.Env):
             raise RuntimeError("BallDodge-v0: call reset() before step()")
         s0 = self.state
         if self.action_type == "accel":
-            a = np.asarray(action, np.float32).reshape(-1)
-            if a.shape != (3,):
-                raise ValueError(f"BallDodge-v0: action of shape {np.shape(action)} where the action space is "
-                                 f"{self.action_space}")
-            if not np.all(np.isfinite(a)):
-                raise ValueError(f"BallDodge-v0: action {a.tolist()} is not finite")
-            accel = np.clip(a, self.action_space.low, self.action_space.high).astype(np.float64)
+            accel = check_action(self.action_space, action, "BallDodge-v0").astype(np.float64)
         else:
             a = np.asarray(action)
             if a.size != 1 or a.dtype.kind not in "iu" or not 0 <= int(a.reshape(())) < self.action_space.n:
@@ -371,22 +374,4 @@ class BallDodgeEnv(gymnasium.Env):
         return img
 
 
-def events_from_obs(cam_obs) -> np.ndarray:
-    """The events of one camera's observation (``obs["left"]``) as an ``EVENT_DTYPE`` array (t in us since
-    the reset). Accepts one observation, not a batch of a vector env (index it first)."""
-    n = int(cam_obs["count"])
-    a = np.asarray(cam_obs["events"])[:n]
-    ev = np.empty(n, EVENT_DTYPE)
-    ev["t"], ev["x"], ev["y"], ev["p"] = a[:, 0], a[:, 1], a[:, 2], a[:, 3]
-    return ev
-
-
-def register() -> None:
-    """Register ``mahowald/BallDodge-v0`` with gymnasium (idempotent)."""
-    if ENV_ID not in gymnasium.registry:
-        gymnasium.register(id=ENV_ID, entry_point="tasks.envs.ball_dodge:BallDodgeEnv")
-
-
-register()
-
-__all__ = ["BallDodgeEnv", "events_from_obs", "register", "ENV_ID"]
+__all__ = ["BallDodgeEnv", "events_from_obs", "ENV_ID"]
