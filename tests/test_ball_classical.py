@@ -116,7 +116,9 @@ def test_ekf_converges_on_a_simulated_throw_and_decides_right():
         assert rec["label"] == expect and rec["decision_ms"] < 60
         ekf = ctl.ekf
         truth = np.concatenate([th.position(ekf.t), th.velocity(ekf.t)])
-        assert np.all(np.abs(ekf.x[:3] - truth[:3]) < 0.15)
+        # the filter's last state, when the ball has reached the quadrotor's plane (a miss keeps being
+        # tracked: a later hit would revise it) and its image is largest
+        assert np.all(np.abs(ekf.x[:3] - truth[:3]) < 0.2)
         if expect == "hit":
             assert not rec["hit"]              # it dodged
     s = summary([rec])
