@@ -83,7 +83,7 @@ def _episode_events(seed, steps, noise=True, **kw):
     return env, np.sort(left, order="t", kind="stable"), np.sort(right, order="t", kind="stable")
 
 
-@pytest.mark.slow          # ~40 s of CPU (the clocked engines' kernels), 170 s on the loaded 2-core machine
+@pytest.mark.slow          # 170 s wall on the shared 2-core machine at load 15 (measured in the default run)
 def test_event_engine_and_clocked_engine_give_the_same_spikes():
     """On the clocked engine's grid both engines give identical spike trains (a 32 x 32 pair, so that the
     clocked engine's step-by-step run of the recurrent inhibition stays short): two blobs drifting right,
