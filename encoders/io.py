@@ -34,7 +34,7 @@ def open(path, format: str | None = None, **options) -> EventStream:  # noqa: A0
 def read(path, format: str | None = None, **options) -> Recording:
     """Read a whole file into a Recording."""
     with open(path, format, **options) as s:
-        return s.read()
+        return s.read(_detach=True)   # closed next: the reader's meta and counts pass on uncopied
 
 
 def write(path, source, format: str | None = None, width: int | None = None, height: int | None = None,

@@ -11,10 +11,9 @@ from ._timeorder import NO_TIME, OrderGuard, count_disorder, filter_array, first
 from .errors import TimeOrderError
 from .events import EVENT_DTYPE, concat_events
 from .formats.base import Reader
-from .recording import IMU_DTYPE, TRIGGER_DTYPE, Recording, empty_imu
+from .recording import IMU_DTYPE, TRIGGER_DTYPE, Recording
 
 _ORDER_POLICIES = ("drop", "raise", "keep")
-_NO_TRIGGERS = np.empty(0, TRIGGER_DTYPE)
 
 
 class EventStream:
@@ -92,8 +91,7 @@ class EventStream:
     @property
     def imu(self) -> np.ndarray:
         """IMU samples met so far (all of them once the stream has been iterated to its end)."""
-        parts = [a for a in self.reader.imu if len(a)]
-        return np.concatenate(parts).astype(IMU_DTYPE) if parts else empty_imu(0)
+        return _joined(self.reader.imu, IMU_DTYPE)
 
     @property
     def frames(self) -> list:
@@ -101,8 +99,7 @@ class EventStream:
 
     @property
     def triggers(self) -> np.ndarray:
-        parts = [a for a in self.reader.triggers if len(a)]
-        return np.concatenate(parts).astype(TRIGGER_DTYPE) if parts else _NO_TRIGGERS.copy()
+        return _joined(self.reader.triggers, TRIGGER_DTYPE)
 
     # -- construction from memory ----------------------------------------------------------------
     @classmethod
@@ -222,7 +219,7 @@ class EventStream:
         else:
             yield from blocks
 
-    def read(self) -> Recording:
+    def read(self, _detach: bool = False) -> Recording:
         """Everything (within the time range) as one Recording. Readers with a one-array path
         (``Reader.read_all``: decoded straight into one buffer, time order checked by the decoder) skip the
         block machinery when no time range is set."""
@@ -234,10 +231,15 @@ class EventStream:
                 ev = self._order_array(*got)
         if ev is None:
             ev = concat_events(list(self._ordered_blocks()))
-        return Recording(events=ev, width=self.width, height=self.height, format=self.format,
-                         imu=self.imu, frames=self.frames, triggers=self.triggers, camera=self.camera,
-                         serial=self.serial, meta=dict(self.meta), skipped=self.reader.skipped.copy(),
-                         path=self.reader.path)
+        r = self.reader
+        if _detach:   # encoders.read: the reader is closed next, so its dicts pass on uncopied
+            meta, skipped = r.meta, r.skipped
+        else:
+            meta, skipped = dict(r.meta), r.skipped.copy()
+        return Recording(events=ev, width=r.width, height=r.height, format=r.name,
+                         imu=_joined(r.imu, IMU_DTYPE, not _detach), frames=list(r.frames),
+                         triggers=_joined(r.triggers, TRIGGER_DTYPE, not _detach), camera=r.camera, serial=r.serial,
+                         meta=meta, skipped=skipped, path=r.path)
 
     def _order_array(self, ev, backward):
         """The policy applied to a whole array; ``backward`` is the decoder's count of backward steps
@@ -267,6 +269,18 @@ class EventStream:
 
     def __repr__(self):
         return f"<EventStream {self.format} {self.width}x{self.height} {self.reader.path}>"
+
+
+def _joined(parts, dtype, copy: bool = True) -> np.ndarray:
+    """Side-stream arrays joined into one new array (a fresh empty one when there are none: ``np.empty`` is
+    several times cheaper than copying a shared empty structured array). ``copy=False``: a single part may
+    be passed on as it is (the reader is closed next)."""
+    parts = [a for a in parts if len(a)]
+    if not parts:
+        return np.empty(0, dtype)
+    if len(parts) == 1:
+        return parts[0].astype(dtype, copy=copy or parts[0].dtype != dtype)
+    return np.concatenate(parts).astype(dtype, copy=False)
 
 
 def _by_count(blocks, n):

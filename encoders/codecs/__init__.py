@@ -24,6 +24,10 @@ def as_byte_array(buf) -> np.ndarray:
     return np.frombuffer(buf, dtype=np.uint8)
 
 
+def _new_events(n):
+    return np.empty(n, EVENT_DTYPE)
+
+
 class WordDecoder:
     """Shared driver of a stateful word decoder: splits byte buffers into words, carries an incomplete
     trailing word to the next buffer, and yields bounded chunks. Subclasses set ``word_bytes``,
@@ -109,26 +113,29 @@ class WordDecoder:
 
     backward_steps = None   # decoders that check time order while decoding report their count here
 
-    def decode_all(self, buffers, capacity: int) -> np.ndarray:
+    def decode_all(self, buffers, capacity: int, alloc=None) -> np.ndarray:
         """All events of consecutive byte buffers in one array, decoded straight into it (no chunks to join
         afterwards). Starts with room for ``capacity`` events and grows by half (one copy) only where the
-        words hold more events than that; the unused tail is given back (``ndarray.resize``, no copy).
+        words hold more events than that; the unused tail of an array that owns its memory is given back
+        (``ndarray.resize``, no copy). ``alloc(n)`` makes the arrays (default ``np.empty``; the readers pass
+        their reusable buffers, ``encoders.formats.base.EventBuffers``).
         This is the path behind ``encoders.read`` (``benchmarks/bench_io_prophesee.py``, ``read_*`` rows)."""
         room_min = 4 * self.max_events_per_word
-        ev = np.empty(max(int(capacity), room_min), EVENT_DTYPE)
+        new = alloc or _new_events
+        ev = new(max(int(capacity), room_min))
         filled = 0
         for buf in buffers:
             words = self._words(buf)
             start = 0
             while start < words.shape[0]:
                 if ev.shape[0] - filled < room_min:
-                    grown = np.empty(ev.shape[0] + ev.shape[0] // 2 + room_min, EVENT_DTYPE)
+                    grown = new(ev.shape[0] + ev.shape[0] // 2 + room_min)
                     grown[:filled] = ev[:filled]
                     ev = grown
                 ne, nt, start = self._run(words, start, ev[filled:], self._trig)
                 self._collect(nt, ev, filled, ne)
                 filled += ne
-        if filled < ev.shape[0] - ev.shape[0] // 8:
+        if filled < ev.shape[0] - ev.shape[0] // 8 and ev.flags.owndata:
             try:
                 ev.resize(filled, refcheck=True)
             except ValueError:  # another reference to the buffer exists: copy instead

@@ -103,6 +103,27 @@ def _head(path) -> bytes:
     return head
 
 
+def _head_or_folder(path):
+    """The first 4 KiB of file ``path`` (one open, fstat and read), or None for a folder."""
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except FileNotFoundError:
+        raise FileNotFoundError(f"{path}: no such file") from None
+    except OSError:   # a folder where the OS does not open folders
+        if stat.S_ISDIR(os.stat(path).st_mode):
+            return None
+        raise
+    try:
+        if stat.S_ISDIR(os.fstat(fd).st_mode):
+            return None
+        head = os.read(fd, 4096)
+    finally:
+        os.close(fd)
+    if not head:
+        raise FormatError("empty file (0 bytes)", path, 0)
+    return head
+
+
 def _contradiction(path, owner, expected: str):
     return FormatError(f"the content is {owner.description} ({owner.name}), not {expected}; rename the file "
                        f"or pass format={owner.name!r}", path, 0)
@@ -123,14 +144,11 @@ def reader_for(path, format: str | None = None):
             if owner is not None and owner is not cls:
                 raise _contradiction(path, owner, f"{cls.description} as format={format!r} asks")
         return cls
-    try:
-        is_dir = stat.S_ISDIR(os.stat(path).st_mode)
-    except FileNotFoundError:
-        raise FileNotFoundError(f"{path}: no such file") from None
+    head = _head_or_folder(path)
     if path.endswith(PARTIAL_SUFFIX):
         warnings.warn(f"{path}: a partial file (its writer was interrupted); reading what it holds",
                       stacklevel=3)
-    if is_dir:
+    if head is None:
         candidates = [c for c in READERS if "/" in c.extensions]
         for cls in candidates:
             if cls.sniff(b"", path):
@@ -138,7 +156,6 @@ def reader_for(path, format: str | None = None):
         raise UnknownFormatError(f"a folder that no reader recognises (formats read: {readable_formats()})", path)
     ext = _ext(path)
     candidates = _by_extension(ext)
-    head = _head(path)
     owner = identify(head)
     if owner is not None:
         if candidates and owner not in candidates:

@@ -11,6 +11,7 @@ time range, enforces time order, and seeks (through ``blocks(start_us)`` when ``
 from __future__ import annotations
 
 import os
+import sys
 import threading
 from collections import Counter
 from typing import Iterator
@@ -34,6 +35,97 @@ def scratch_bytes(n: int) -> np.ndarray:
         if n <= SCRATCH_KEEP:
             _SCRATCH.buf = buf
     return buf[:n]
+
+
+MAP_FROM_BYTES = 1 << 20   # whole-file reads decode from a memory map of the file from this size on
+
+
+def map_file(f, offset: int, nbytes: int) -> np.ndarray:
+    """``nbytes`` of open file ``f`` from ``offset`` as a read-only uint8 array over a memory map of the file
+    (the map is released when the last view of it goes). Decoding from the map saves the copy a read makes:
+    a fifth of a 5 M-event EVT 2.0 read (``benchmarks/bench_io_prophesee.py``). A file cut shorter by another
+    process while it is mapped makes the process fail (SIGBUS), as with any memory map (``np.memmap``)."""
+    import mmap
+    if nbytes <= 0:
+        return np.empty(0, np.uint8)
+    m = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
+    return np.frombuffer(m, np.uint8, count=min(nbytes, len(m) - offset), offset=offset)
+
+
+class EventBuffers:
+    """Output arrays of whole-file reads (``Reader.read_all``, hence ``encoders.read``), reused from one read to
+    the next once nothing refers to them any more.
+
+    A fresh multi-megabyte array costs its first touch: the kernel maps and zeroes every page as the decoder
+    writes it, about as long as the decoding itself (``benchmarks/bench_io_prophesee.py``: ~10 ms of a 25 ms
+    read of a 5 M-event file). A loop ``rec = encoders.read(f)`` over a dataset's files frees the previous
+    recording's array just after the next one is made, so two blocks alternate and no page is touched twice
+    by the kernel. Arrays from here are views of a block kept by this pool (``events.base`` is the block):
+    a block is handed out again only when nothing but the pool refers to it (any view of the events, field
+    views included, holds a reference to the block), so a recording that is still in use is never
+    overwritten. At most ``keep`` blocks are known to the pool (a block it forgets stays valid for whoever
+    holds it), each of ``min_bytes`` .. ``max_bytes``: smaller arrays come from malloc's heap, which reuses
+    them without new pages; larger ones are not kept. The pool holds at most ``keep * max_bytes`` of free
+    memory; ``release()`` gives it back, ``configure(keep=0)`` turns the reuse off."""
+
+    def __init__(self, keep: int = 2, min_bytes: int = 1 << 20, max_bytes: int = 128 << 20):
+        self._blocks: list = []
+        self._lock = threading.Lock()
+        self.configure(keep, min_bytes, max_bytes)
+
+    def configure(self, keep: int | None = None, min_bytes: int | None = None, max_bytes: int | None = None):
+        with self._lock:
+            if keep is not None:
+                self.keep = int(keep)
+            if min_bytes is not None:
+                self.min_bytes = int(min_bytes)
+            if max_bytes is not None:
+                self.max_bytes = int(max_bytes)
+            self._trim()
+
+    def events(self, n: int) -> np.ndarray:
+        """An uninitialised array of ``n`` events (``EVENT_DTYPE``)."""
+        from ..events import EVENT_DTYPE
+        nbytes = int(n) * EVENT_DTYPE.itemsize
+        if self.keep <= 0 or not self.min_bytes <= nbytes <= self.max_bytes:
+            return np.empty(n, EVENT_DTYPE)
+        blocks = self._blocks
+        with self._lock:
+            best = -1
+            for i in range(len(blocks)):   # the smallest free block with at most ~1/8 of it left over
+                size = blocks[i].shape[0]
+                if nbytes <= size <= nbytes + nbytes // 7 + _BLOCK_ROUND and \
+                        sys.getrefcount(blocks[i]) <= _UNREFERENCED and (best < 0 or size < blocks[best].shape[0]):
+                    best = i
+            if best < 0:
+                blocks.append(np.empty(-(-nbytes // _BLOCK_ROUND) * _BLOCK_ROUND, np.uint8))
+                best = len(blocks) - 1
+            block = blocks.pop(best)
+            blocks.append(block)   # most recently used last
+            self._trim()
+        return block[:nbytes].view(EVENT_DTYPE)
+
+    def release(self):
+        """Forget every block (memory of blocks nobody holds goes back to the system)."""
+        with self._lock:
+            self._blocks.clear()
+
+    def _trim(self):
+        blocks = self._blocks
+        while len(blocks) > max(self.keep, 0):   # forget free blocks first, oldest first
+            free = [i for i in range(len(blocks)) if sys.getrefcount(blocks[i]) <= _UNREFERENCED]
+            blocks.pop(free[0] if free else 0)
+        for i in reversed(range(len(blocks))):
+            if blocks[i].shape[0] > self.max_bytes or blocks[i].shape[0] < self.min_bytes:
+                blocks.pop(i)
+
+
+_BLOCK_ROUND = 1 << 16
+# sys.getrefcount(blocks[i]) of a block that only the pool's list refers to (the list's reference and the call's)
+_probe = [object()]
+_UNREFERENCED = sys.getrefcount(_probe[0])
+del _probe
+EVENT_BUFFERS = EventBuffers()
 
 
 class Reader:

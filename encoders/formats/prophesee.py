@@ -21,7 +21,7 @@ from ..codecs.evt2 import Evt2Decoder, Evt2Encoder, Evt21Decoder
 from ..codecs.evt3 import Evt3Decoder, Evt3Encoder
 from ..events import EVENT_DTYPE
 from . import register_reader, register_writer
-from .base import Reader, Writer, scratch_bytes
+from .base import EVENT_BUFFERS, MAP_FROM_BYTES, Reader, Writer, map_file, scratch_bytes
 
 READ_BLOCK_BYTES = 8 << 20   # bytes of words decoded per step (multiple of 8: whole words of any encoding)
 _MAX_HEADER_LINE = 4096
@@ -38,16 +38,50 @@ _GENERATION_GEOMETRY = (
 )
 
 
+# a run of header lines: "% " and ASCII text, or a bare "%"; each line up to its newline
+_HEADER_RUN = re.compile(rb"(?:%(?: [\x00-\x09\x0b-\x7f]*|\r*)\n)*")
+
+
 def parse_percent_header(f, path, require_end=False):
     """Read ``% key value`` lines from the start of open binary file ``f``.
 
     Returns (lines, data offset): ``lines`` without the ``% `` prefix and newline, and the offset of the first
     byte after the header (after ``% end`` when present). ``f`` is left at that offset. The header is parsed
     from one 4 KiB read (longer headers are read in growing pieces)."""
-    lines = []
     f.seek(0)
     want = 1 << 12
     buf = f.read(want)
+    got = _fast_header(buf, len(buf) < want)
+    if got is not None:
+        lines, offset, ended = got
+        if require_end and not ended:
+            raise _header_error(path, offset, "no '% end' line")
+        f.seek(offset)
+        return lines, offset
+    return _slow_header(f, path, require_end, buf, want)
+
+
+def _fast_header(buf, eof):
+    """The header of ``buf`` by one regular-expression match: (lines, offset, ended by '% end'), or None
+    where the general loop must decide (a header running past the buffer, an overlong, cut or binary line)."""
+    end = _HEADER_RUN.match(buf).end()
+    if (end == len(buf) and not eof) or buf.startswith(b"%", end):
+        return None
+    lines = []
+    offset = 0
+    for line in buf[:end].decode("ascii").split("\n")[:-1]:
+        if len(line) >= _MAX_HEADER_LINE:
+            return None
+        offset += len(line) + 1
+        text = line[1:].strip()
+        if text == "end":
+            return lines, offset, True
+        lines.append(text)
+    return lines, offset, False
+
+
+def _slow_header(f, path, require_end, buf, want):
+    lines = []
     eof = len(buf) < want
     offset = 0   # of buf[pos] in the file (buf always starts at file offset 0)
     pos = 0
@@ -101,13 +135,17 @@ def header_dict(lines) -> dict:
     return meta
 
 
+_GEOMETRY = re.compile(r"\s*(\d+)\s*[xX]\s*(\d+)\s*")
+
+
 def geometry_from_header(meta: dict):
     """(width, height, where it came from) from a RAW/DAT header dict; (None, None, None) when unknown."""
-    g = meta.get("geometry", "")
-    m = re.fullmatch(r"\s*(\d+)\s*[xX]\s*(\d+)\s*", g)
+    g = meta.get("geometry")
+    m = _GEOMETRY.fullmatch(g) if g else None
     if m:
         return int(m.group(1)), int(m.group(2)), "geometry"
-    opts = format_options(meta.get("format", ""))[1]
+    fmt = meta.get("format")
+    opts = format_options(fmt)[1] if fmt and ";" in fmt else {}
     if "width" in opts and "height" in opts and opts["width"].isdigit() and opts["height"].isdigit():
         return int(opts["width"]), int(opts["height"]), "format"
     w, h = meta.get("width", meta.get("Width", "")), meta.get("height", meta.get("Height", ""))
@@ -211,14 +249,18 @@ class RawReader(Reader):
             self.truncated(f"file ends inside a word ({n} trailing bytes)", os.path.getsize(self.path) - n)
 
     def read_all(self):
-        """Every event in one array, decoded straight into it (the ``encoders.read`` path); the payload is read
-        in READ_BLOCK_BYTES pieces into one reused buffer. Returns (events, backward time steps)."""
+        """Every event in one array, decoded straight into it (the ``encoders.read`` path) from the file's
+        memory map (``MAP_FROM_BYTES`` and more: no copy of the words; below, the payload is read into one
+        reused buffer), into a reusable output array (``EventBuffers``). Returns (events, backward time
+        steps)."""
         self.skipped.clear()
         self.reset_extras()
         dec = self.decoder()
         payload = max(0, os.fstat(self._f.fileno()).st_size - self.data_offset)
         per_word = {"3.0": 2, "2.0": 4, "2.1": 4}[self.encoding]   # bytes per event of typical data
-        ev = dec.decode_all(self._read_blocks(scratch=True), payload // per_word + 16)
+        src = (map_file(self._f, self.data_offset, payload),) if payload >= MAP_FROM_BYTES else \
+            self._read_blocks(scratch=True)
+        ev = dec.decode_all(src, payload // per_word + 16, EVENT_BUFFERS.events)
         self._finish(dec)
         return ev, dec.backward_steps
 
@@ -226,9 +268,8 @@ class RawReader(Reader):
         self._f.close()
 
     def _read_blocks(self, scratch=False):
-        """The payload in READ_BLOCK_BYTES pieces, read into one reused buffer (constant memory). Not a
-        memory map: that saved only ~5 % of an EVT 2.0 decode, and a file shrinking while mapped kills the
-        process (SIGBUS)."""
+        """The payload in READ_BLOCK_BYTES pieces, read into one reused buffer (constant memory; ``blocks()``
+        and small files)."""
         if scratch:   # read_all: this reader's own handle
             yield from self._pieces(self._f, True)
             return
@@ -434,8 +475,12 @@ class DatReader(Reader):
         self.meta = header_dict(lines)
         self.meta["header_lines"] = lines
         self.meta["event_type"] = ev_type
-        m = re.search(r"\d+", self.meta.get("Version", "0"))
-        self.version = int(m.group()) if m else 0
+        v = self.meta.get("Version", "0")
+        if v.isdigit():
+            self.version = int(v)
+        else:
+            m = re.search(r"\d+", v)
+            self.version = int(m.group()) if m else 0
         if self.version >= 2:
             self._layout = (0x3FFF, 14, 0x3FFF, 28)
         else:
@@ -496,15 +541,18 @@ class DatReader(Reader):
                            self._geometry is None)
 
     def read_all(self):
-        """All records decoded into one array straight from the file's memory map (as ``blocks`` reads them;
-        no copy of the records), time order and geometry found on the way by the decoding kernel. Files below
-        1 MB are read instead (a map costs more than the copy)."""
+        """All records decoded into one (reusable: ``EventBuffers``) array straight from the file's memory map
+        (no copy of the records), time order and geometry found on the way by the decoding kernel. Files below
+        ``MAP_FROM_BYTES`` are read instead (a map costs more than the copy)."""
         self.skipped.clear()
         n = self.n_records
-        ev = np.empty(n, EVENT_DTYPE)
+        ev = EVENT_BUFFERS.events(n)
         state = np.array([-(1 << 62), 0, 0, 0], np.int64)
-        if n * 8 >= 1 << 20:
-            rec = self._records()
+        if n * 8 >= MAP_FROM_BYTES:
+            raw = map_file(self._f, self.data_offset, n * 8)
+            rec = raw[:raw.shape[0] // 8 * 8].view(_DAT_RECORD)
+            if rec.shape[0] < n:   # the file shrank since it was opened
+                ev = ev[:rec.shape[0]]
         else:
             rec = scratch_bytes(max(n, 1) * 8).view(_DAT_RECORD)[:n]
             self._f.seek(self.data_offset)
