@@ -26,7 +26,7 @@ def open(path, format: str | None = None, **options) -> EventStream:  # noqa: A0
     """Open an event file as a stream. ``format`` forces a reader by name; stream options
     (``chunk_events``, ``chunk_us``, ``start_us``, ``end_us``, ``on_disorder``) go to ``EventStream``,
     the rest to the reader."""
-    stream_kw = {k: options.pop(k) for k in _STREAM_KEYS if k in options}
+    stream_kw = {k: options.pop(k) for k in _STREAM_KEYS if k in options} if options else {}
     cls = reader_for(path, format)
     return EventStream(cls(path, **options), **stream_kw)
 

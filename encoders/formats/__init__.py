@@ -104,7 +104,7 @@ def _head(path) -> bytes:
 
 
 def _head_or_folder(path):
-    """The first 4 KiB of file ``path`` (one open, fstat and read), or None for a folder."""
+    """The first 4 KiB of file ``path`` (one open and read), or None for a folder."""
     try:
         fd = os.open(path, os.O_RDONLY)
     except FileNotFoundError:
@@ -114,9 +114,9 @@ def _head_or_folder(path):
             return None
         raise
     try:
-        if stat.S_ISDIR(os.fstat(fd).st_mode):
-            return None
         head = os.read(fd, 4096)
+    except IsADirectoryError:   # reading a folder's descriptor
+        return None
     finally:
         os.close(fd)
     if not head:

@@ -20,6 +20,7 @@ import numpy as np
 
 from .. import _atomic
 from ..errors import FormatError, TruncatedFileError
+from ..events import EVENT_DTYPE
 
 
 _SCRATCH = threading.local()
@@ -85,9 +86,8 @@ class EventBuffers:
 
     def events(self, n: int) -> np.ndarray:
         """An uninitialised array of ``n`` events (``EVENT_DTYPE``)."""
-        from ..events import EVENT_DTYPE
-        nbytes = int(n) * EVENT_DTYPE.itemsize
-        if self.keep <= 0 or not self.min_bytes <= nbytes <= self.max_bytes:
+        nbytes = n * _EVENT_BYTES
+        if nbytes < self.min_bytes or nbytes > self.max_bytes or self.keep <= 0:
             return np.empty(n, EVENT_DTYPE)
         blocks = self._blocks
         with self._lock:
@@ -121,6 +121,7 @@ class EventBuffers:
 
 
 _BLOCK_ROUND = 1 << 16
+_EVENT_BYTES = EVENT_DTYPE.itemsize
 # sys.getrefcount(blocks[i]) of a block that only the pool's list refers to (the list's reference and the call's)
 _probe = [object()]
 _UNREFERENCED = sys.getrefcount(_probe[0])

@@ -11,6 +11,7 @@ options or ``% width`` / ``% height``, else from the sensor generation (``% sens
 from __future__ import annotations
 
 import datetime
+import functools
 import os
 import re
 
@@ -67,17 +68,17 @@ def _fast_header(buf, eof):
     end = _HEADER_RUN.match(buf).end()
     if (end == len(buf) and not eof) or buf.startswith(b"%", end):
         return None
-    lines = []
-    offset = 0
-    for line in buf[:end].decode("ascii").split("\n")[:-1]:
-        if len(line) >= _MAX_HEADER_LINE:
-            return None
-        offset += len(line) + 1
-        text = line[1:].strip()
-        if text == "end":
-            return lines, offset, True
-        lines.append(text)
-    return lines, offset, False
+    if not end:
+        return [], 0, False
+    if end > _MAX_HEADER_LINE:   # a line may be too long: the general loop says so
+        return None
+    raw = buf[:end].decode("ascii").split("\n")
+    raw.pop()                    # after the last newline
+    lines = [line[1:].strip() for line in raw]
+    if "end" in lines:           # '% end' closes the header: the data start after its line
+        k = lines.index("end")
+        return lines[:k], sum(map(len, raw[:k + 1])) + k + 1, True
+    return lines, end, False
 
 
 def _slow_header(f, path, require_end, buf, want):
@@ -152,13 +153,21 @@ def geometry_from_header(meta: dict):
     if w.isdigit() and h.isdigit():
         return int(w), int(h), "width/height"
     for key in ("sensor_generation", "generation", "plugin_name"):
-        v = meta.get(key, "").lower()
-        if not v:
-            continue
-        for pattern, wh in _GENERATION_GEOMETRY:
-            if pattern.search(v):
-                return wh[0], wh[1], key
+        v = meta.get(key)
+        wh = _generation_geometry(v) if v else None
+        if wh is not None:
+            return wh[0], wh[1], key
     return None, None, None
+
+
+@functools.lru_cache(maxsize=64)
+def _generation_geometry(value: str):
+    """(width, height) that a sensor generation or plugin name implies, or None (a few names recur)."""
+    v = value.lower()
+    for pattern, wh in _GENERATION_GEOMETRY:
+        if pattern.search(v):
+            return wh
+    return None
 
 
 def format_options(value: str):
@@ -257,9 +266,13 @@ class RawReader(Reader):
         self.reset_extras()
         dec = self.decoder()
         payload = max(0, os.fstat(self._f.fileno()).st_size - self.data_offset)
-        per_word = {"3.0": 2, "2.0": 4, "2.1": 4}[self.encoding]   # bytes per event of typical data
-        src = (map_file(self._f, self.data_offset, payload),) if payload >= MAP_FROM_BYTES else \
-            self._read_blocks(scratch=True)
+        per_word = 2 if self.encoding == "3.0" else 4   # bytes per event of typical data
+        if payload >= MAP_FROM_BYTES:
+            src = (map_file(self._f, self.data_offset, payload),)
+        else:   # one read into this thread's reused buffer (the payload as big as the file was a moment ago)
+            buf = scratch_bytes(payload)
+            self._f.seek(self.data_offset)
+            src = (buf[:self._f.readinto(buf)],)
         ev = dec.decode_all(src, payload // per_word + 16, EVENT_BUFFERS.events)
         self._finish(dec)
         return ev, dec.backward_steps
@@ -267,21 +280,16 @@ class RawReader(Reader):
     def close(self):
         self._f.close()
 
-    def _read_blocks(self, scratch=False):
-        """The payload in READ_BLOCK_BYTES pieces, read into one reused buffer (constant memory; ``blocks()``
-        and small files)."""
-        if scratch:   # read_all: this reader's own handle
-            yield from self._pieces(self._f, True)
-            return
-        with open(self.path, "rb") as f:   # blocks(): a handle of its own (several passes may be open)
-            yield from self._pieces(f, False)
+    def _read_blocks(self):
+        """The payload in READ_BLOCK_BYTES pieces, read into one buffer of its own (constant memory; not the
+        thread's scratch buffer: a suspended ``blocks()`` generator could see it overwritten)."""
+        with open(self.path, "rb") as f:   # a handle of its own (several passes may be open)
+            yield from self._pieces(f)
 
-    def _pieces(self, f, scratch):
+    def _pieces(self, f):
         size = os.fstat(f.fileno()).st_size - self.data_offset
         n = max(8, min(READ_BLOCK_BYTES, size))
-        # the thread's reused buffer only for read_all, which consumes each piece before the next: a
-        # suspended blocks() generator could see it overwritten by another reader of the same thread
-        buf = scratch_bytes(n) if scratch else np.empty(n, np.uint8)
+        buf = np.empty(n, np.uint8)
         f.seek(self.data_offset)
         while True:
             n = f.readinto(buf)
