@@ -87,6 +87,7 @@ def spike_times_us(spikes) -> np.ndarray:
 
 
 class NetworkSink:
+    MATCH_WINDOW_US = 1_000_000   # how far (sensor time) a spike may come out behind an earlier one
     def __init__(self, net, width=None, height=None, mode: str = "exact", dt: float | None = None,
                  record=None, latency: bool = False, batch_s: float = 0.0, keep_packets: int = 1 << 14):
         import snn
@@ -118,8 +119,10 @@ class NetworkSink:
 
     def write(self, batch: Batch):
         ev = batch.events
-        if self.latency is not None:
-            self._packets = np.concatenate([self._packets, batch.packets])[-self._keep:]
+        if self.latency is not None:   # the packets that later spikes may still be matched to (see _count)
+            self._packets = np.concatenate([self._packets, batch.packets]) if len(self._packets) else batch.packets
+            if len(self._packets) > self._keep:
+                self._packets = self._packets[-self._keep:]
         if not len(ev):
             return
         if self._origin is None:
@@ -140,13 +143,22 @@ class NetworkSink:
             return
         now = time.perf_counter_ns()
         self.spikes += len(spikes)
-        nodes, counts = np.unique(spikes["node"], return_counts=True)
-        for k, c in zip(nodes, counts):
+        counts = np.bincount(spikes["node"])
+        for k in np.flatnonzero(counts):
             name = self.engine.node_names[int(k)]
-            self.per_node[name] = self.per_node.get(name, 0) + int(c)
+            self.per_node[name] = self.per_node.get(name, 0) + int(counts[k])
         if self.latency is not None:
             t_us = spike_times_us(spikes) + self._origin
             self.latency.add(now, arrival_of(self._packets, t_us))
+            # a packet whose last event is over MATCH_WINDOW_US before this call's earliest spike can match no
+            # later spike (arrival_of takes the first packet at or after a spike's time, and spikes come out
+            # in time order, give or take the engine's delays): forget those, so that each write concatenates
+            # a short array (keep_packets still caps it)
+            p = self._packets
+            cut = int(t_us.min()) - self.MATCH_WINDOW_US
+            k = int(np.argmax(p["t_last"] >= cut)) if len(p) and p["t_last"][-1] >= cut else 0
+            if k:
+                self._packets = p[k:]
 
     def flush(self):
         pass

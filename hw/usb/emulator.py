@@ -305,8 +305,9 @@ class EmulatedTransport(Transport):
             self._thread.join(timeout)
 
     def _deliver(self, words: np.ndarray, rng):
-        """Hand ``words`` to the host as one or more transfers (random short ones under the fault)."""
-        b = words.tobytes()
+        """Hand ``words`` to the host as one or more transfers (random short ones under the fault): read-only
+        views of the word stream (never written to afterwards), no copies."""
+        b = memoryview(np.ascontiguousarray(words)).cast("B").toreadonly()
         pos = 0
         while pos < len(b):
             n = min(self._size, len(b) - pos)
@@ -317,16 +318,21 @@ class EmulatedTransport(Transport):
             pos += n
 
     def _run(self):
+        """The device's loop. Produced words wait in the FIFO as a view of the word stream (``words[lo:gen]``,
+        no copy) until a transfer is full or its first word has waited the early-packet delay; only after an
+        overflow (words dropped) does the FIFO become a copy of what survived. At recorded pace the thread
+        sleeps until the next transfer is due (full, early-packet deadline, or a fault's time), not per word:
+        the emulated device should cost the host little CPU (``benchmarks/bench_live.py``)."""
         d = self.dev
         f = d.faults
         rng = np.random.default_rng(f.seed)
         words = np.frombuffer(d.stream, "<u4" if d.word_bytes == 4 else "<u2")
         wt, we = d.word_time, d.word_events
         n = len(words)
-        per_transfer = self._size // d.word_bytes
+        per_transfer = max(self._size // d.word_bytes, 1)
         gen = 0                     # next word the sensor has not produced yet
-        fifo_w = np.empty(0, words.dtype)   # produced, not yet delivered (and their event counts)
-        fifo_e = np.empty(0, np.uint8)
+        lo = 0                      # first produced word not yet delivered (while kept_w is None)
+        kept_w = kept_e = None      # after an overflow: the produced, undelivered words that were kept
         first_wait = None           # device time of the oldest word waiting in the FIFO
         stalled = False
         stall_idx = n if f.stall is None else int(np.searchsorted(wt, f.stall[0], "right"))
@@ -338,55 +344,85 @@ class EmulatedTransport(Transport):
         try:
             while not self._stop.is_set():
                 now = float("inf") if self.speed is None else (time.perf_counter() - t_host0) * 1e6 * self.speed
+                waiting = gen - lo if kept_w is None else len(kept_w)
                 if f.unplug_at_us is not None and gen >= unplug_idx and now >= f.unplug_at_us:
+                    fifo_e = we[lo:gen] if kept_w is None else kept_e
                     self.lost_on_unplug = int(fifo_e.sum(dtype=np.int64))    # words produced, never delivered
                     reason = "unplugged"
                     break
-                if not stalled and gen >= stall_idx and f.stall is not None and not len(fifo_w):
+                if not stalled and gen >= stall_idx and f.stall is not None and not waiting:
                     stalled = True
                     self._stop.wait(float(f.stall[1]))
                     t_host0 += float(f.stall[1]) if self.speed is not None else 0.0
                     continue
-                j = n if self.speed is None else int(np.searchsorted(wt, now, "right"))
-                j = min(j, unplug_idx, n if stalled else stall_idx)
+                limit = min(unplug_idx, n if stalled else stall_idx)
+                # an integer key: a float one would make numpy convert the whole time array on every call
+                j = limit if self.speed is None else min(int(wt.searchsorted(int(now), "right")), limit)
                 if j > gen:
                     new_w, new_e = words[gen:j], we[gen:j]
-                    if self.speed is not None and len(fifo_w) + len(new_w) > d.fifo_words:
-                        room = max(d.fifo_words - len(fifo_w), 0)
+                    if self.speed is not None and waiting + len(new_w) > d.fifo_words:
+                        room = max(d.fifo_words - waiting, 0)
                         drop = np.zeros(len(new_w), bool)
                         drop[room:] = new_e[room:] > 0          # the FPGA drops events, never time words
                         d.dropped_events += int(new_e[drop].sum(dtype=np.int64))
                         new_w, new_e = new_w[~drop], new_e[~drop]
+                        if kept_w is None:
+                            kept_w, kept_e = words[lo:gen], we[lo:gen]
+                    if kept_w is not None:
+                        kept_w, kept_e = np.concatenate([kept_w, new_w]), np.concatenate([kept_e, new_e])
                     if first_wait is None and len(new_w):
                         first_wait = int(wt[gen])
-                    fifo_w = np.concatenate([fifo_w, new_w])
-                    fifo_e = np.concatenate([fifo_e, new_e])
                     gen = j
+                    waiting = gen - lo if kept_w is None else len(kept_w)
                 done = gen >= n
                 early = first_wait is not None and (self.speed is None or now - first_wait >= EARLY_PACKET_US)
-                if len(fifo_w) and (len(fifo_w) >= per_transfer or early or done):
-                    take = len(fifo_w) if (early or done) else len(fifo_w) // per_transfer * per_transfer
-                    self._deliver(fifo_w[:take], rng)
+                if waiting and (waiting >= per_transfer or early or done):
+                    take = waiting if (early or done) else waiting // per_transfer * per_transfer
+                    if kept_w is None:
+                        self._deliver(words[lo:lo + take], rng)
+                        self.sent_events += int(we[lo:lo + take].sum(dtype=np.int64))
+                        lo += take
+                    else:
+                        self._deliver(kept_w[:take], rng)
+                        self.sent_events += int(kept_e[:take].sum(dtype=np.int64))
+                        kept_w, kept_e = kept_w[take:], kept_e[take:]
+                        if not len(kept_w):   # drained: back to a view of the stream
+                            kept_w = kept_e = None
+                            lo = gen
                     self.sent_words += take
-                    self.sent_events += int(fifo_e[:take].sum(dtype=np.int64))
-                    fifo_w, fifo_e = fifo_w[take:], fifo_e[take:]
-                    first_wait = int(now) if len(fifo_w) else None
+                    first_wait = int(now) if waiting > take else None
                     continue
-                if done and not len(fifo_w):
+                if done and not waiting:
                     if self.end == "stop":
                         reason = "finished"
                         break
                     self._stop.wait(0.01)
                     continue
-                if self.speed is not None:   # sleep until the next word is due (bounded)
-                    due = wt[gen] if gen < n else now + 1000
-                    if first_wait is not None:
-                        due = min(due, first_wait + EARLY_PACKET_US)
-                    self._stop.wait(min(max(due / self.speed / 1e6 + t_host0 - time.perf_counter(), 0.0), 0.0005))
+                if self.speed is not None:   # sleep until the next transfer is due (bounded)
+                    self._stop.wait(self._sleep(now, gen, waiting, first_wait, limit, per_transfer, t_host0))
         finally:
             self._in_flight = 0
             self._running = False
             self._on_end(reason)
+
+    def _sleep(self, now, gen, waiting, first_wait, limit, per_transfer, t_host0):  # noqa: PLR0913
+        """Host seconds until the next thing the device must do: a transfer fills up, the oldest waiting
+        word reaches the early-packet delay, or the unplug is due (a stall begins once the FIFO is empty,
+        which the early-packet delay brings about). At most 50 ms."""
+        d, f = self.dev, self.dev.faults
+        wt = d.word_time
+        due = float("inf")
+        fill = gen + per_transfer - waiting - 1          # the word that completes a transfer
+        if fill < limit:
+            due = float(wt[fill])
+        if first_wait is not None:
+            due = min(due, first_wait + EARLY_PACKET_US)
+        elif gen < limit:
+            due = min(due, float(wt[gen]) + EARLY_PACKET_US)   # the next word, then its early-packet deadline
+        if gen >= limit and f.unplug_at_us is not None:   # the unplug holds the next words back
+            due = min(due, float(f.unplug_at_us))
+        left = due / self.speed / 1e6 + t_host0 - time.perf_counter()
+        return min(max(left, 0.0), 0.05)
 
 
 def pick_model(width, height) -> str:
