@@ -214,6 +214,42 @@ def test_network_sink_matches_the_engine_run_directly(tmp_path):
     assert lat["samples"] == len(direct) and lat["unmatched"] == 0 and lat["median_us"] > 0
 
 
+def test_network_sink_matches_each_spike_to_its_packet(monkeypatch):
+    """Every output spike is charged to the first packet whose last event is at or after it, though the sink
+    forgets old packets as it goes: with a fake host clock (arrival = 1000 * t_last ns, "now" fixed) each
+    latency sample is known from the full packet table and the engine run directly."""
+    import snn
+    from snn.engines.event import EventEngine
+    from hw.bridge import sinks
+    net = snn.Sequential(snn.SumPool2d(4), snn.LIF(tau=20e-3, r=20e-3, threshold=0.5, refractory=1e-3),
+                         input_shape=(2, 180, 240))
+    ev = encoders.read(data_file("ecd/excerpt_events.txt")).events
+    now_ns = 10 ** 15
+
+    class Clock:
+        @staticmethod
+        def perf_counter_ns():
+            return now_ns
+    monkeypatch.setattr(sinks, "time", Clock)
+    sink = NetworkSink(net, latency=True)
+    sink.MATCH_WINDOW_US = 100_000                 # a short window, so that the test sees packets forgotten
+    cuts = np.searchsorted(ev["t"], np.arange(int(ev["t"][0]), int(ev["t"][-1]) + 2000, 1000))
+    t_last = []
+    for a, b in zip(cuts[:-1], cuts[1:]):
+        if b > a:
+            t_last.append(int(ev["t"][b - 1]))
+            sink.write(Batch.single(ev[a:b], arrival_ns=1000 * t_last[-1]))
+        assert len(sink._packets) <= 150           # old packets are forgotten (0.1 s of 1 ms packets)
+    sink.close()
+    spikes = EventEngine(net).run(ev)
+    t_sp = np.sort(sinks.spike_times_us(spikes))
+    t_last = np.array(t_last)
+    want = (now_ns - 1000 * t_last[np.searchsorted(t_last, t_sp, "left")]) / 1000.0
+    got = np.sort(sink.latency.samples_us)
+    assert len(got) == len(want) > 100 and sink.latency.unmatched == 0
+    assert np.array_equal(got, np.sort(want))
+
+
 def test_file_and_simulator_sources():
     src = FileSource(data_file("nmnist/train/1.bin"), speed=None, slice_us=5000)
     got = encoders.concat_events([b.events for b in src if b is not None])
