@@ -9,7 +9,9 @@ The shared recordings are small, so the inputs are synthetic files written with 
 a temporary folder (time-ordered events at about 10 Mev/s over a 1280x720 sensor, with row bursts so that
 EVT 3.0 uses its vector words as a real sensor does). One core, after a JIT warm-up, median of 5 runs
 interleaved with the peer's; wall and CPU time (``cpu_speedup_vs_expelliarmus``: steadier on a shared
-machine). Prints one JSON object per line.
+machine). ``read_*_no_reuse`` rows repeat ``read_*`` with the reuse of output arrays between reads turned
+off (``encoders.formats.base.EVENT_BUFFERS``): what a single read in a fresh process pays for first-touch page
+faults of its output. Prints one JSON object per line.
 
     python benchmarks/bench_io_prophesee.py [--events 5000000] [--repeats 5] [--rss-events 0]
 """
@@ -163,6 +165,17 @@ def main():
                 row.update(expelliarmus_events_per_s=round(pn / psec), speedup_vs_expelliarmus=round(psec / sec, 2),
                            cpu_speedup_vs_expelliarmus=round(pcpu / cpu, 2))
             print(json.dumps(row), flush=True)
+            if have_peer and peer:   # the same without reusing output memory (a one-shot read pays first touch)
+                from encoders.formats.base import EVENT_BUFFERS
+                keep = EVENT_BUFFERS.keep
+                EVENT_BUFFERS.configure(keep=0)
+                res = median_times([user_read(path), expelliarmus_reader(peer, path)], args.repeats)
+                EVENT_BUFFERS.configure(keep=keep)
+                (sec, cpu, n), (psec, pcpu, _) = res
+                print(json.dumps({"name": f"read_{enc}_no_reuse", "call": "encoders.read, EVENT_BUFFERS off",
+                                  "events": n, "seconds": round(sec, 4), "cpu_seconds": round(cpu, 4),
+                                  "speedup_vs_expelliarmus": round(psec / sec, 2),
+                                  "cpu_speedup_vs_expelliarmus": round(pcpu / cpu, 2)}), flush=True)
             fns = [ours(reader, path)] + ([expelliarmus_reader(peer, path)] if have_peer and peer else [])
             res = median_times(fns, args.repeats)
             sec, cpu, n = res[0]
