@@ -11,6 +11,7 @@ options or ``% width`` / ``% height``, else from the sensor generation (``% sens
 from __future__ import annotations
 
 import datetime
+import functools
 import os
 import re
 
@@ -21,7 +22,7 @@ from ..codecs.evt2 import Evt2Decoder, Evt2Encoder, Evt21Decoder
 from ..codecs.evt3 import Evt3Decoder, Evt3Encoder
 from ..events import EVENT_DTYPE
 from . import register_reader, register_writer
-from .base import Reader, Writer, scratch_bytes
+from .base import EVENT_BUFFERS, MAP_FROM_BYTES, Reader, Writer, map_file, scratch_bytes
 
 READ_BLOCK_BYTES = 8 << 20   # bytes of words decoded per step (multiple of 8: whole words of any encoding)
 _MAX_HEADER_LINE = 4096
@@ -38,16 +39,50 @@ _GENERATION_GEOMETRY = (
 )
 
 
+# a run of header lines: "% " and ASCII text, or a bare "%"; each line up to its newline
+_HEADER_RUN = re.compile(rb"(?:%(?: [\x00-\x09\x0b-\x7f]*|\r*)\n)*")
+
+
 def parse_percent_header(f, path, require_end=False):
     """Read ``% key value`` lines from the start of open binary file ``f``.
 
     Returns (lines, data offset): ``lines`` without the ``% `` prefix and newline, and the offset of the first
     byte after the header (after ``% end`` when present). ``f`` is left at that offset. The header is parsed
     from one 4 KiB read (longer headers are read in growing pieces)."""
-    lines = []
     f.seek(0)
     want = 1 << 12
     buf = f.read(want)
+    got = _fast_header(buf, len(buf) < want)
+    if got is not None:
+        lines, offset, ended = got
+        if require_end and not ended:
+            raise _header_error(path, offset, "no '% end' line")
+        f.seek(offset)
+        return lines, offset
+    return _slow_header(f, path, require_end, buf, want)
+
+
+def _fast_header(buf, eof):
+    """The header of ``buf`` by one regular-expression match: (lines, offset, ended by '% end'), or None
+    where the general loop must decide (a header running past the buffer, an overlong, cut or binary line)."""
+    end = _HEADER_RUN.match(buf).end()
+    if (end == len(buf) and not eof) or buf.startswith(b"%", end):
+        return None
+    if not end:
+        return [], 0, False
+    if end > _MAX_HEADER_LINE:   # a line may be too long: the general loop says so
+        return None
+    raw = buf[:end].decode("ascii").split("\n")
+    raw.pop()                    # after the last newline
+    lines = [line[1:].strip() for line in raw]
+    if "end" in lines:           # '% end' closes the header: the data start after its line
+        k = lines.index("end")
+        return lines[:k], sum(map(len, raw[:k + 1])) + k + 1, True
+    return lines, end, False
+
+
+def _slow_header(f, path, require_end, buf, want):
+    lines = []
     eof = len(buf) < want
     offset = 0   # of buf[pos] in the file (buf always starts at file offset 0)
     pos = 0
@@ -101,26 +136,38 @@ def header_dict(lines) -> dict:
     return meta
 
 
+_GEOMETRY = re.compile(r"\s*(\d+)\s*[xX]\s*(\d+)\s*")
+
+
 def geometry_from_header(meta: dict):
     """(width, height, where it came from) from a RAW/DAT header dict; (None, None, None) when unknown."""
-    g = meta.get("geometry", "")
-    m = re.fullmatch(r"\s*(\d+)\s*[xX]\s*(\d+)\s*", g)
+    g = meta.get("geometry")
+    m = _GEOMETRY.fullmatch(g) if g else None
     if m:
         return int(m.group(1)), int(m.group(2)), "geometry"
-    opts = format_options(meta.get("format", ""))[1]
+    fmt = meta.get("format")
+    opts = format_options(fmt)[1] if fmt and ";" in fmt else {}
     if "width" in opts and "height" in opts and opts["width"].isdigit() and opts["height"].isdigit():
         return int(opts["width"]), int(opts["height"]), "format"
     w, h = meta.get("width", meta.get("Width", "")), meta.get("height", meta.get("Height", ""))
     if w.isdigit() and h.isdigit():
         return int(w), int(h), "width/height"
     for key in ("sensor_generation", "generation", "plugin_name"):
-        v = meta.get(key, "").lower()
-        if not v:
-            continue
-        for pattern, wh in _GENERATION_GEOMETRY:
-            if pattern.search(v):
-                return wh[0], wh[1], key
+        v = meta.get(key)
+        wh = _generation_geometry(v) if v else None
+        if wh is not None:
+            return wh[0], wh[1], key
     return None, None, None
+
+
+@functools.lru_cache(maxsize=64)
+def _generation_geometry(value: str):
+    """(width, height) that a sensor generation or plugin name implies, or None (a few names recur)."""
+    v = value.lower()
+    for pattern, wh in _GENERATION_GEOMETRY:
+        if pattern.search(v):
+            return wh
+    return None
 
 
 def format_options(value: str):
@@ -211,36 +258,38 @@ class RawReader(Reader):
             self.truncated(f"file ends inside a word ({n} trailing bytes)", os.path.getsize(self.path) - n)
 
     def read_all(self):
-        """Every event in one array, decoded straight into it (the ``encoders.read`` path); the payload is read
-        in READ_BLOCK_BYTES pieces into one reused buffer. Returns (events, backward time steps)."""
+        """Every event in one array, decoded straight into it (the ``encoders.read`` path) from the file's
+        memory map (``MAP_FROM_BYTES`` and more: no copy of the words; below, the payload is read into one
+        reused buffer), into a reusable output array (``EventBuffers``). Returns (events, backward time
+        steps)."""
         self.skipped.clear()
         self.reset_extras()
         dec = self.decoder()
         payload = max(0, os.fstat(self._f.fileno()).st_size - self.data_offset)
-        per_word = {"3.0": 2, "2.0": 4, "2.1": 4}[self.encoding]   # bytes per event of typical data
-        ev = dec.decode_all(self._read_blocks(scratch=True), payload // per_word + 16)
+        per_word = 2 if self.encoding == "3.0" else 4   # bytes per event of typical data
+        if payload >= MAP_FROM_BYTES:
+            src = (map_file(self._f, self.data_offset, payload),)
+        else:   # one read into this thread's reused buffer (the payload as big as the file was a moment ago)
+            buf = scratch_bytes(payload)
+            self._f.seek(self.data_offset)
+            src = (buf[:self._f.readinto(buf)],)
+        ev = dec.decode_all(src, payload // per_word + 16, EVENT_BUFFERS.events)
         self._finish(dec)
         return ev, dec.backward_steps
 
     def close(self):
         self._f.close()
 
-    def _read_blocks(self, scratch=False):
-        """The payload in READ_BLOCK_BYTES pieces, read into one reused buffer (constant memory). Not a
-        memory map: that saved only ~5 % of an EVT 2.0 decode, and a file shrinking while mapped kills the
-        process (SIGBUS)."""
-        if scratch:   # read_all: this reader's own handle
-            yield from self._pieces(self._f, True)
-            return
-        with open(self.path, "rb") as f:   # blocks(): a handle of its own (several passes may be open)
-            yield from self._pieces(f, False)
+    def _read_blocks(self):
+        """The payload in READ_BLOCK_BYTES pieces, read into one buffer of its own (constant memory; not the
+        thread's scratch buffer: a suspended ``blocks()`` generator could see it overwritten)."""
+        with open(self.path, "rb") as f:   # a handle of its own (several passes may be open)
+            yield from self._pieces(f)
 
-    def _pieces(self, f, scratch):
+    def _pieces(self, f):
         size = os.fstat(f.fileno()).st_size - self.data_offset
         n = max(8, min(READ_BLOCK_BYTES, size))
-        # the thread's reused buffer only for read_all, which consumes each piece before the next: a
-        # suspended blocks() generator could see it overwritten by another reader of the same thread
-        buf = scratch_bytes(n) if scratch else np.empty(n, np.uint8)
+        buf = np.empty(n, np.uint8)
         f.seek(self.data_offset)
         while True:
             n = f.readinto(buf)
@@ -434,8 +483,12 @@ class DatReader(Reader):
         self.meta = header_dict(lines)
         self.meta["header_lines"] = lines
         self.meta["event_type"] = ev_type
-        m = re.search(r"\d+", self.meta.get("Version", "0"))
-        self.version = int(m.group()) if m else 0
+        v = self.meta.get("Version", "0")
+        if v.isdigit():
+            self.version = int(v)
+        else:
+            m = re.search(r"\d+", v)
+            self.version = int(m.group()) if m else 0
         if self.version >= 2:
             self._layout = (0x3FFF, 14, 0x3FFF, 28)
         else:
@@ -496,15 +549,18 @@ class DatReader(Reader):
                            self._geometry is None)
 
     def read_all(self):
-        """All records decoded into one array straight from the file's memory map (as ``blocks`` reads them;
-        no copy of the records), time order and geometry found on the way by the decoding kernel. Files below
-        1 MB are read instead (a map costs more than the copy)."""
+        """All records decoded into one (reusable: ``EventBuffers``) array straight from the file's memory map
+        (no copy of the records), time order and geometry found on the way by the decoding kernel. Files below
+        ``MAP_FROM_BYTES`` are read instead (a map costs more than the copy)."""
         self.skipped.clear()
         n = self.n_records
-        ev = np.empty(n, EVENT_DTYPE)
+        ev = EVENT_BUFFERS.events(n)
         state = np.array([-(1 << 62), 0, 0, 0], np.int64)
-        if n * 8 >= 1 << 20:
-            rec = self._records()
+        if n * 8 >= MAP_FROM_BYTES:
+            raw = map_file(self._f, self.data_offset, n * 8)
+            rec = raw[:raw.shape[0] // 8 * 8].view(_DAT_RECORD)
+            if rec.shape[0] < n:   # the file shrank since it was opened
+                ev = ev[:rec.shape[0]]
         else:
             rec = scratch_bytes(max(n, 1) * 8).view(_DAT_RECORD)[:n]
             self._f.seek(self.data_offset)
