@@ -25,8 +25,9 @@ run), ``plateau`` (on the validation loss); ``grad_clip`` clips the global gradi
 ``"bf16"`` bfloat16 autocast on CUDA, ``"off"`` never; ``amp_settings`` is the rule.
 
 **Reproducibility.** ``seed`` seeds torch (``torch.manual_seed``), the sampler and the datasets' random
-transforms (``dataset.seed``); the network's initial weights come from its own layer seeds
-(``snn.models``). After each epoch the run folder gets ``checkpoint.pt`` (weights, optimiser, schedule,
+transforms (``dataset.seed``); the network's initial weights come from its layers' seeds (``snn.models``
+give layer ``k`` ``seed + k``) or, for layers built with ``seed=None``, from torch's generator when they were
+built (seed torch before building the network). After each epoch the run folder gets ``checkpoint.pt`` (weights, optimiser, schedule,
 scaler, early-stopping state, history, torch RNG), written atomically; ``resume=True`` continues from it
 and ends with the same weights as a run that was never interrupted (tested).
 
@@ -35,7 +36,8 @@ without an improvement of ``monitor`` (``val_loss`` or ``val_accuracy``) by more
 ``restore_best`` (default) then puts the best epoch's weights back. Without ``patience`` the last epoch's
 weights are kept (the validation set only measures).
 
-**After ``fit``** the network object holds the weights that were trained (with early stopping and
+**After ``fit``** (and during it: the ``ClockedEngine``'s parameters are the layers' own arrays, one copy,
+nothing to write back) the network object holds the weights that were trained (with early stopping and
 ``restore_best``, the best epoch's): ``snn.save(net, ...)`` saves them; the run folder gets ``model.h5`` too.
 
 **Output** (rank 0): a tqdm bar per epoch (when attached to a terminal, or ``progress=True``);
@@ -496,7 +498,6 @@ class Trainer:
         if c.patience is not None and c.restore_best and self.best["state"] is not None \
                 and self.best["epoch"] != self.epoch:
             self.engine.load_state_dict(self.best["state"])
-        self._sync_network()
         if self.out is not None:
             eval_data = self.val_data if self.val_data is not None and len(self.val_data) else self.train_data
             final = self.evaluate(eval_data, desc="final evaluation") if eval_data is not None and len(eval_data) \
@@ -525,12 +526,6 @@ class Trainer:
                 if self.rank == 0:
                     log.info("early stop after epoch %d: no %s improvement for %d epochs (best %.4g at epoch %d)",
                              row["epoch"], key, c.patience, self.best["value"], self.best["epoch"])
-
-    def _sync_network(self):
-        """The network's layers get the engine's (trained) weights (an engine that shares the network's
-        arrays has nothing to copy)."""
-        if hasattr(self.engine, "write_back"):
-            self.engine.write_back()
 
     # --- files ---------------------------------------------------------------------------------------
     def _checkpoint_state(self) -> dict:

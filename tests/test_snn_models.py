@@ -37,6 +37,16 @@ def test_model_seed_sets_every_layer():
     assert not any(np.array_equal(x, y) for x, y in zip(wa, wc))
 
 
+def test_unseeded_models_follow_torch_manual_seed():
+    def weights(seed):
+        torch.manual_seed(seed)
+        return [n.weight.copy() for n in models.dense(input_shape=(2, 4, 4), seed=None).nodes.values()
+                if hasattr(n, "weight")]
+    a, b, c = weights(7), weights(7), weights(8)
+    assert len(a) == 2 and all(np.array_equal(x, y) for x, y in zip(a, b))
+    assert not any(np.array_equal(x, y) for x, y in zip(a, c))
+
+
 def test_unknown_model():
     with pytest.raises(ValueError, match="unknown model"):
         models.build("resnet")
