@@ -199,7 +199,7 @@ class SNNDodger(EKFDodger):
         super().reset_perception()
         from snn.engines.event import EventEngine
         if getattr(self, "engine", None) is None or self.engine.net is not self.network():
-            self.engine = EventEngine(self.network(), record=["act", "place", "disparity", "motion"])
+            self.engine = EventEngine(self.network(), record=["act", "place", "disparity", "motion"], t0=0)
         self.engine.reset()
         p = self.spiking_params
         names = self.engine.node_names
@@ -254,7 +254,7 @@ class SNNDodger(EKFDodger):
         for arr, name in ((self._place, "place"), (self._disp, "disparity"), (self._motion, "motion")):
             s = spikes[spikes["node"] == self._node[name]]
             if len(s):
-                w = np.exp(-(horizon * 1e-6 - s["t"]) / p.place_tau)
+                w = np.exp(-(horizon - s["t"]) * 1e-6 / p.place_tau)   # spike times: int64 us (docs/time.md)
                 np.add.at(arr, s["index"], w)
         self._t_act = horizon
         n_cell = self._gw * self._gh
@@ -282,7 +282,7 @@ class SNNDodger(EKFDodger):
                     cx, cy, gate = c[0, CX], c[0, CY], 2.0 * r + 3.0       # follow the read-out's own circle
                 else:
                     gate = p.cell + 2.0 * r + 3.0                        # around the winning place cell
-                decode_circle(np.rint(a["t"] * 1e6), rem % self._w, rem // self._w, c, cx, cy, gate,
+                decode_circle(a["t"].astype(np.float64), rem % self._w, rem // self._w, c, cx, cy, gate,
                               1.0 / (p.readout_tau * 1e6), float(p.readout_window), 8, float(p.readout_ring),
                               self.min_events)
         q = odometry[:3]
