@@ -10,7 +10,8 @@ import torch
 
 import snn
 from encoders.events import make_events
-from snn.engines.event import EventEngine, spikes_to_raster
+from snn.bridge import spikes_to_raster
+from snn.engines.event import EventEngine
 from tasks.ball.evaluate import run_episode
 from tasks.ball.report import plots_compare, summary, summary_json
 from tasks.ball.spiking import DIRECTIONS, SNNDodger, SpikingParams, build_network, stereo_input
@@ -102,7 +103,7 @@ def test_event_engine_and_clocked_engine_give_the_same_spikes():
     ev = [make_events(t[cam == c], x[cam == c], y[cam == c], rng.integers(0, 2, n_ev)[cam == c]) for c in range(2)]
     inp = stereo_input(ev[0], ev[1], 32, 32)
     n = int(6000e-6 / dt) + 20
-    eng = EventEngine(net, mode="clocked", dt=dt, record=["act", "place", "disparity", "motion"])
+    eng = EventEngine(net, mode="clocked", dt=dt, record=["act", "place", "disparity", "motion"], t0=0)
     sp = eng.run(inp, until_t=(n - 1) * dt * 1e6)
     raster = np.zeros((n, 4 * 32 * 32), np.float32)
     np.add.at(raster, ((inp["t"] * 1e-6 / dt).astype(np.int64), inp["index"]), 1.0)

@@ -225,7 +225,8 @@ class SNNDodger(EKFDodger):
             self._pending.append(stereo_input(ev_left, ev_right, self._w, self._h))
         horizon = t_now_us - self._lag_us
         if horizon <= 0:
-            return np.empty(0, [("t", "<f8"), ("node", "<i4"), ("index", "<i8")])
+            from snn.engines.event import SPIKE_DTYPE
+            return np.empty(0, SPIKE_DTYPE)
         if self._pending:
             x = np.concatenate(self._pending) if len(self._pending) > 1 else self._pending[0]
             x = x[np.argsort(x["t"], kind="stable")]
@@ -254,7 +255,8 @@ class SNNDodger(EKFDodger):
         for arr, name in ((self._place, "place"), (self._disp, "disparity"), (self._motion, "motion")):
             s = spikes[spikes["node"] == self._node[name]]
             if len(s):
-                w = np.exp(-(horizon * 1e-6 - s["t"]) / p.place_tau)
+                age_us = (horizon - s["t"]) - s["t_ps"] * 1e-6           # spikes: int64 us + ps (docs/time.md)
+                w = np.exp(-age_us * 1e-6 / p.place_tau)
                 np.add.at(arr, s["index"], w)
         self._t_act = horizon
         n_cell = self._gw * self._gh
@@ -282,7 +284,7 @@ class SNNDodger(EKFDodger):
                     cx, cy, gate = c[0, CX], c[0, CY], 2.0 * r + 3.0       # follow the read-out's own circle
                 else:
                     gate = p.cell + 2.0 * r + 3.0                        # around the winning place cell
-                decode_circle(np.rint(a["t"] * 1e6), rem % self._w, rem // self._w, c, cx, cy, gate,
+                decode_circle(a["t"].astype(np.float64), rem % self._w, rem // self._w, c, cx, cy, gate,
                               1.0 / (p.readout_tau * 1e6), float(p.readout_window), 8, float(p.readout_ring),
                               self.min_events)
         q = odometry[:3]
