@@ -1,6 +1,6 @@
 """The pictures of docs/tasks.md: one side-by-side frame (world | events) of each environment mid-episode.
 
-    python examples/task_pictures.py [--out docs/images]
+    python examples/task_pictures.py [--out docs/img]
 """
 from __future__ import annotations
 
@@ -34,11 +34,11 @@ def frame(task, controller, seconds, out, **env_kw):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", default=str(Path(__file__).resolve().parents[1] / "docs" / "images"))
+    ap.add_argument("--out", default=str(Path(__file__).resolve().parents[1] / "docs" / "img"))
     a = ap.parse_args(argv)
     os.makedirs(a.out, exist_ok=True)
-    frame("SlotCar-v0", "snn", 2.2, os.path.join(a.out, "slotcar.png"))
-    frame("LineFollow-v0", "snn", 6.0, os.path.join(a.out, "linefollow.png"))
+    frame("SlotCar-v0", "snn", 2.2, os.path.join(a.out, "task_slotcar.png"))
+    frame("LineFollow-v0", "snn", 6.0, os.path.join(a.out, "task_linefollow.png"))
 
 
 if __name__ == "__main__":

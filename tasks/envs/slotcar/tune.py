@@ -60,20 +60,26 @@ def tune(controller: str = "classical", trials: int = 40, seed: int = 0, harden_
 
 
 def tune_clone(episodes: int = 3, seed: int = 500, brake_lead_steps: int = 3, throttle_margin_steps: int = 3,
-               harden_rounds: int = 3, harden_episodes: int = 10, out_dir: str | None = None,
-               env_kwargs: dict | None = None, log=print) -> dict:
-    """The spiking driver's read-out cloned from the classical driver (its shipped profile), then
-    validated (``harden``: brake before any crash found on fresh seeds)."""
+               harden_rounds: int = 3, harden_episodes: int = 10, teacher_plan: tuple | None = (14.5, 0.905),
+               out_dir: str | None = None, env_kwargs: dict | None = None, log=print) -> dict:
+    """The spiking driver's read-out cloned from the classical driver, then validated (``harden``: brake
+    before any crash found on fresh seeds). ``teacher_plan``: the teacher drives the stage-1 plan with these
+    (a_lat, brake_frac) (the default: the faster plan the classical profile was first validated at, before
+    its revalidation backed off; the clone's margins make it safe); None: its shipped profile."""
     from .clone import clone
     from .evolve import harden
     t0 = time.time()
     env = gymnasium.make("mahowald/SlotCar-v0", laps=3, **dict(env_kwargs or {}))
     teacher = make_controller("SlotCar-v0", "classical", env)
+    if teacher_plan is not None:
+        teacher.profile = teacher.profile_from_plan(env.unwrapped.car, *teacher_plan)
     student = make_controller("SlotCar-v0", "snn", env, profile="curvature")
     clone(env, teacher, student, episodes=episodes, seed=seed, brake_lead_steps=brake_lead_steps,
           throttle_margin_steps=throttle_margin_steps, log=log)
     final, hh = harden(env, student, rounds=harden_rounds, episodes=harden_episodes, log=log)
-    result = {"controller": "snn", "method": "clone", "teacher": "classical", "teacher_episodes": episodes,
+    result = {"controller": "snn", "method": "clone", "teacher": "classical",
+              "teacher_plan": None if teacher_plan is None else {"a_lat": teacher_plan[0], "brake_frac": teacher_plan[1]},
+              "teacher_episodes": episodes,
               "seed": seed, "brake_lead_steps": brake_lead_steps, "throttle_margin_steps": throttle_margin_steps,
               "harden": hh, "tuning_s": round(time.time() - t0, 1)}
     if out_dir is not None:
