@@ -151,7 +151,7 @@ class SpikingDriver(Controller):
         """New read-out weights (the network is rebuilt and recompiled)."""
         self.profile = profile.copy()
         self.net = build_network(self.track, self.profile, self.params, self.width, self.height)
-        self.engine = self._engine_cls(self.net)
+        self.engine = self._engine_cls(self.net, t0=0)   # at rest at the env's t = 0
 
     @property
     def place_lead_m(self) -> float:
