@@ -199,7 +199,7 @@ class SNNDodger(EKFDodger):
         super().reset_perception()
         from snn.engines.event import EventEngine
         if getattr(self, "engine", None) is None or self.engine.net is not self.network():
-            self.engine = EventEngine(self.network(), record=["act", "place", "disparity", "motion"], t0=0)
+            self.engine = EventEngine(self.network(), record=["act", "place", "disparity", "motion"])
         self.engine.reset()
         p = self.spiking_params
         names = self.engine.node_names
@@ -225,7 +225,8 @@ class SNNDodger(EKFDodger):
             self._pending.append(stereo_input(ev_left, ev_right, self._w, self._h))
         horizon = t_now_us - self._lag_us
         if horizon <= 0:
-            return np.empty(0, [("t", "<f8"), ("node", "<i4"), ("index", "<i8")])
+            from snn.engines.event import SPIKE_DTYPE
+            return np.empty(0, SPIKE_DTYPE)
         if self._pending:
             x = np.concatenate(self._pending) if len(self._pending) > 1 else self._pending[0]
             x = x[np.argsort(x["t"], kind="stable")]
@@ -254,7 +255,8 @@ class SNNDodger(EKFDodger):
         for arr, name in ((self._place, "place"), (self._disp, "disparity"), (self._motion, "motion")):
             s = spikes[spikes["node"] == self._node[name]]
             if len(s):
-                w = np.exp(-(horizon - s["t"]) * 1e-6 / p.place_tau)   # spike times: int64 us (docs/time.md)
+                age_us = (horizon - s["t"]) - s["t_ps"] * 1e-6           # spikes: int64 us + ps (docs/time.md)
+                w = np.exp(-age_us * 1e-6 / p.place_tau)
                 np.add.at(arr, s["index"], w)
         self._t_act = horizon
         n_cell = self._gw * self._gh
