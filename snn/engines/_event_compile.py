@@ -49,6 +49,8 @@ Arrays = namedtuple("Arrays", [
     "pop_drift",   # 1 when the free evolution changes the state (0: IF without bias current)
     "pop_cross",   # 1: crossings between inputs possible; 2: only when refractoriness ends; 0: never
     "pop_record",  # 1 when the population's spikes are returned
+    "pop_cl",      # exact mode: C when the state of a (C, H, W) population is stored channels-last, else 0
+    "pop_hw",      # H * W of such a population (1 otherwise)
     "pp_ptr",      # out-projections of population p: pp_list[pp_ptr[p]:pp_ptr[p + 1]]
     "pp_list",
     "proj_dst", "proj_delay", "proj_op0", "proj_op1",
@@ -274,6 +276,24 @@ def _row_mode(shape, rows):
     return ROW_NEURON, rows, 1
 
 
+def state_slots(pr: Arrays) -> np.ndarray:
+    """Where each neuron's state lives (exact mode): ``slots[pop_off[p] + j]`` is the index into the state
+    arrays of neuron ``j`` (flat C order) of population ``p``. A population with ``pop_cl[p] = C`` keeps its
+    state channels-last, ``(pixel * C + channel)``: a conv's targets at one pixel (all its output channels)
+    then share cache lines instead of lying ``H W`` apart (``_event_exact.state_slot``; the spiking corner network's
+    1312 latch channels otherwise miss the cache on nearly every synaptic event). Layout only: values and
+    the order of every operation are the same."""
+    n = int(pr.pop_off[-1])
+    slots = np.arange(n, dtype=np.int64)
+    for p in range(1, pr.pop_model.shape[0]):
+        c = int(pr.pop_cl[p])
+        if c:
+            off, hw = int(pr.pop_off[p]), int(pr.pop_hw[p])
+            j = np.arange(int(pr.pop_n[p]), dtype=np.int64)
+            slots[off:off + j.size] = off + (j % hw) * c + j // hw
+    return slots
+
+
 def compile_network(net, mode="exact", dt=None, method="exact", record=None, sparse=True, fast=True) -> Program:
     """Flatten ``net`` (shapes resolved) into a :class:`Program` for ``mode`` ("exact" or "clocked").
     ``fast=False`` sends every projection along the general path and disables the decay memo (the
@@ -363,6 +383,7 @@ def compile_network(net, mode="exact", dt=None, method="exact", record=None, spa
     i64 = (lambda: np.zeros(npop, np.int64))
     pop_model, pop_n, pop_row, pop_rmode, pop_rdiv, pop_cross, pop_record, pop_drift = (i64() for _ in range(8))
     pop_memo = np.full(npop, -1, np.int64)
+    pop_cl, pop_hw = np.zeros(npop, np.int64), np.ones(npop, np.int64)
     pop_off = np.zeros(npop + 1, np.int64)
     pop_n[0] = int(np.prod(net.input_shape))
     par_rows, cpar_rows = [], []
@@ -398,6 +419,9 @@ def compile_network(net, mode="exact", dt=None, method="exact", record=None, spa
                     node.reset_code != nb.RESET_VALUE or np.any(node.param("v_reset") > node.param("threshold"))):
                 pop_cross[k] = 2  # (a reset to a value at or below threshold never leaves v above it)
         pop_record[k] = int(name in record)
+        shape = tuple(shapes[name])
+        if fast and mode == "exact" and len(shape) == 3 and shape[0] > 1 and shape[1] * shape[2] > 1:
+            pop_cl[k], pop_hw[k] = shape[0], shape[1] * shape[2]
     pop_off[1:] = np.concatenate([[0], np.cumsum(pop_n[1:])])  # input (pop 0) has no state
     par = np.concatenate(par_rows) if par_rows else np.zeros((0, nb.N_EVENT_PARAMS))
     cpar = np.concatenate(cpar_rows) if cpar_rows else np.zeros((0, nb.N_CLOCKED_COEFS), np.float32)
@@ -410,7 +434,7 @@ def compile_network(net, mode="exact", dt=None, method="exact", record=None, spa
     arrays = Arrays(
         pop_model=pop_model, pop_off=pop_off, pop_n=pop_n, pop_row=pop_row, pop_rmode=pop_rmode,
         pop_rdiv=np.maximum(pop_rdiv, 1), pop_memo=pop_memo, pop_drift=pop_drift, pop_cross=pop_cross,
-        pop_record=pop_record, pp_ptr=pp_ptr, pp_list=pp_list,
+        pop_record=pop_record, pop_cl=pop_cl, pop_hw=pop_hw, pp_ptr=pp_ptr, pp_list=pp_list,
         proj_dst=np.array([pid[p[1]] for p in projections], np.int64),
         proj_delay=np.array([p[3] for p in projections], np.int64),
         proj_op0=np.array(proj_op0, np.int64), proj_op1=np.array(proj_op1, np.int64),

@@ -34,6 +34,17 @@ together (the output channels of one pixel) and memoised for whole-microsecond e
 ``TAB_N`` us, filled lazily by ``lif.lif_decay`` itself, so it holds exactly what the rule computes. The
 refractory drop is a select, not a branch (unpredictable once neurons fire). An IF population without
 bias current has no free evolution: its touches skip the last-update time.
+
+State layout (``state_slot``): with ``fast=True`` a ``(C, H, W)`` population's state arrays are indexed
+channels-last, ``pixel * C + channel``, while neuron indices everywhere else (touched lists, queue entries,
+output spikes, parameter rows) stay flat C order. A spike walked through a conv touches every output
+channel at a few pixels: in C order those targets lie ``H W`` elements apart, each in its own cache line
+and, at power-of-two strides, in the same cache sets. A perf profile of ``bench_corners.py``'s
+``corners/snn-engine`` (1312 latch channels on a 32x32 crop) put 85 % of the loop's samples on the loads
+of ``touched``, ``t_last``, ``v`` and ``t_spike`` that followed; channels-last made the network ~1.9x
+faster (CPU time, same run: ``benchmarks/bench_engine_compare.py``). It changes where values live, not
+which operations run or in what order, so results are bit-identical to ``fast=False`` (flat C order):
+``tests/test_snn_event_layout.py``, ``tests/test_snn_event_fast.py``.
 """
 from __future__ import annotations
 
@@ -75,6 +86,18 @@ ExactState = namedtuple("ExactState", [
     "n_touched",         # per population: the list's length
     "syn", "spikes",     # per population: synaptic events delivered, spikes emitted
 ])
+def new_state(v, i, a, npop: int) -> ExactState:
+    """The exact state at rest: membranes ``v``, currents ``i``, adaptations ``a`` (in the state's layout,
+    ``_event_compile.state_slots``), no spike yet, nothing touched. (One array per field: with the
+    channels-last layout the fields of neighbouring channels share cache lines; one 64-byte record per neuron
+    measured 1.4x slower on ``bench_corners.py``'s ``corners/snn-engine``.)"""
+    n = v.shape[0]
+    return ExactState(v=v, i=i, a=a, t_last=np.zeros(n, np.int64), t_spike=np.full(n, rules.NEVER, np.int64),
+                      t_pred=np.full(n, -1, np.int64), touched=np.zeros(n, np.int8),
+                      touched_list=np.zeros(n, np.int64), n_touched=np.zeros(npop, np.int64),
+                      syn=np.zeros(npop, np.int64), spikes=np.zeros(npop, np.int64))
+
+
 Buffers = namedtuple("Buffers", "b_idx b_w c_idx c_w")   # the general path's two ping-pong target buffers
 Outputs = namedtuple("Outputs", "t pop idx")             # output spikes: time (ps), population, neuron
 
@@ -110,6 +133,18 @@ def row_of(pr, p, j):
 
 
 @inline
+def state_slot(pr, p, j):
+    """Index into the state arrays of neuron ``j`` (flat C order) of population ``p``: ``pop_off[p] + j``, or
+    channels-last ``pop_off[p] + pixel * C + channel`` where ``pop_cl[p] = C`` (``_event_compile.state_slots``)."""
+    c = pr.pop_cl[p]
+    if c == 0:
+        return pr.pop_off[p] + j
+    hw = pr.pop_hw[p]
+    ch = j // hw
+    return pr.pop_off[p] + (j - ch * hw) * c + ch
+
+
+@inline
 def _shared_params(par, row):
     """(tau, v_inf, gain, refractory ps) of parameter row ``row``."""
     return par[row, P_TAU], par[row, P_VINF], par[row, P_GAIN], par[row, P_REFRAC_PS]
@@ -117,13 +152,14 @@ def _shared_params(par, row):
 
 @inline
 def _touch(v, i, a, t_last, t_spike, touched, touched_list, par, memo, off, model, memo_row, drift, per_row,
-           tau, v_inf, gain, refr, j, row, w, t, nd, last_t0, last_f):
+           tau, v_inf, gain, refr, j, gj, row, w, t, nd, last_t0, last_f):
     """Input of weight ``w`` at ``t`` into neuron ``j`` (parameter row ``row``) of the population at
-    ``off``; returns the updated (touched count, cached last-update time, cached decay factor). Takes the
+    ``off``, its state at ``gj`` (``state_slot``); returns the updated (touched count, cached last-update time,
+    cached decay factor). Takes the
     state arrays themselves, and a shared row's parameters (``tau``, ``v_inf``, ``gain``, ``refr``) as
     values: the callers unpack them once, outside their loops (``per_row``: read them from ``row``).
     Indices are unsigned: numba then skips its negative-index test on every access."""
-    g = np.uint64(off + j)
+    g = np.uint64(gj)
     if per_row:
         v_inf = par[row, P_VINF]
         gain = par[row, P_GAIN]
@@ -172,11 +208,12 @@ def _touch(v, i, a, t_last, t_spike, touched, touched_list, par, memo, off, mode
 @inline
 def _target(pr, p):
     """What a delivery into population ``p`` needs, as values: ``(off, model, memo_row, drift, rmode, row0,
-    tau, v_inf, gain, refr)`` (the last four: the first parameter row's, all of them for a shared row)."""
+    tau, v_inf, gain, refr, cl)`` (``tau`` .. ``refr``: the first parameter row's, all of them for a shared
+    row; ``cl``: ``pop_cl``)."""
     row0 = pr.pop_row[p]
     tau, v_inf, gain, refr = _shared_params(pr.par, row0)
     return (pr.pop_off[p], pr.pop_model[p], pr.pop_memo[p], pr.pop_drift[p], pr.pop_rmode[p], row0,
-            tau, v_inf, gain, refr)
+            tau, v_inf, gain, refr, pr.pop_cl[p])
 
 
 @inline
@@ -185,7 +222,7 @@ def _walk_taps(v, i, a, t_last, t_spike, touched, touched_list, par, memo, iaux,
     population (``tgt``, ``_target``): each target is touched as the tap table produces it, in (ky, kx, co)
     order. Returns (touched count, synaptic events)."""
     n_in, _, _, _, sy, sx, h_out, w_out, _, ents, woff = geo
-    off, model, memo_row, drift, rmode, row0, tau, v_inf, gain, refr = tgt
+    off, model, memo_row, drift, rmode, row0, tau, v_inf, gain, refr, cl = tgt
     if src < 0 or src >= n_in:
         return nd, 0
     per_row = rmode != ROW_SHARED
@@ -206,9 +243,10 @@ def _walk_taps(v, i, a, t_last, t_spike, touched, touched_list, par, memo, iaux,
         for e in range(e0, e1):
             co = iaux[u(ents + e)]
             j = co * hw_out + pix
+            gj = off + (j if cl == 0 else pix * cl + co)
             row = row0 if rmode == ROW_SHARED else (row0 + co if rmode == ROW_CHANNEL else row0 + j)
             nd, last_t0, last_f = _touch(v, i, a, t_last, t_spike, touched, touched_list, par, memo, off, model,
-                                         memo_row, drift, per_row, tau, v_inf, gain, refr, j, row,
+                                         memo_row, drift, per_row, tau, v_inf, gain, refr, j, gj, row,
                                          W[u(woff + e)] * wscale, t, nd, last_t0, last_f)
         n += e1 - e0
     return nd, n
@@ -244,8 +282,8 @@ def _deliver_buffer(st, pr, memo, idx, wts, n, t, p):
         if j < 0 or j >= size:
             continue
         nd, last_t0, last_f = _touch(v, i, a, t_last, t_spike, touched, touched_list, par, memo, off, model, memo_row,
-                                     drift, per_row, tau, v_inf, gain, refr, j, row_of(pr, p, j), wts[k], t, nd,
-                                     last_t0, last_f)
+                                     drift, per_row, tau, v_inf, gain, refr, j, state_slot(pr, p, j), row_of(pr, p, j),
+                                     wts[k], t, nd, last_t0, last_f)
     st.syn[p] += n
     st.n_touched[p] = nd
 
@@ -355,13 +393,14 @@ def _deliver_queue(st, pr, memo, q, bufs, ctl, t):
             return NEED_HEAP
         _, ea, eb, ec, ew = eh.pop(q)
         if ea < 0:  # a predicted crossing: touch the neuron without input
-            if eb > 0 and eb < npop and ec >= 0 and ec < pr.pop_n[eb] and st.t_pred[pr.pop_off[eb] + ec] == t:
+            if eb > 0 and eb < npop and ec >= 0 and ec < pr.pop_n[eb] and st.t_pred[state_slot(pr, eb, ec)] == t:
                 row = row_of(pr, eb, ec)
                 tau, v_inf, gain, refr = _shared_params(pr.par, row)
                 st.n_touched[eb] = _touch(st.v, st.i, st.a, st.t_last, st.t_spike, st.touched, st.touched_list,
                                           pr.par, memo, pr.pop_off[eb], pr.pop_model[eb], pr.pop_memo[eb],
-                                          pr.pop_drift[eb], False, tau, v_inf, gain, refr, ec, row, 0.0, t,
-                                          st.n_touched[eb], np.int64(-1), 1.0)[0]
+                                          pr.pop_drift[eb], False, tau, v_inf, gain, refr, ec,
+                                          state_slot(pr, eb, ec), row, 0.0, t, st.n_touched[eb], np.int64(-1),
+                                          1.0)[0]
         else:
             _project(st, pr, memo, q, bufs, eb, ea, ec, ew, t)
     return DONE
@@ -454,7 +493,7 @@ def _test(st, pr, memo, q, bufs, out, ctl, p, t, horizon):
                 status = NEED_OUT
                 break
         j = touched_list[np.uint64(off + pos)]
-        g = off + j
+        g = state_slot(pr, p, j)
         row = row_of(pr, p, j) if per_row else row0
         fired = _fires(v, a, t_spike, t_pred, par, model, cross, per_row, th, refr, g, row, t)
         if fired:
@@ -543,7 +582,7 @@ def _input_groups(st, pr, memo, q, out, ctl, in_t, in_idx, t_limit, inclusive, h
             nsyn += n
         for pos in range(nd):
             j = touched_list[np.uint64(off + pos)]
-            g = off + j
+            g = state_slot(pr, p, j)
             row = row_of(pr, p, j) if per_row else row0
             fired = _fires(v, a, t_spike, t_pred, par, model, cross, per_row, th, refr, g, row, t)
             if fired:
@@ -610,7 +649,7 @@ def advance_all(pr, v, i, a, t_last, t):
         model = pr.pop_model[p]
         off = pr.pop_off[p]
         for j in range(pr.pop_n[p]):
-            g = off + j
+            g = state_slot(pr, p, j)
             if t > t_last[g]:
                 v[g], i[g], a[g] = rules.advance(model, pr.par, row_of(pr, p, j), v[g], i[g], a[g],
                                                  (t - t_last[g]) * PS)
@@ -627,7 +666,7 @@ def init_predictions(pr, st, q, horizon):
         model = pr.pop_model[p]
         off = pr.pop_off[p]
         for j in range(pr.pop_n[p]):
-            g = off + j
+            g = state_slot(pr, p, j)
             tp = rules.predict_crossing(model, pr.par, row_of(pr, p, j), st.v[g], st.i[g], st.a[g], st.t_last[g],
                                         st.t_spike[g], st.t_last[g] + horizon)
             st.t_pred[g] = tp

@@ -47,7 +47,6 @@ from . import _event_compile as ec
 from . import _event_exact as ex
 from . import _event_heap as eh
 from . import _event_io as eio
-from ..neurons.rules import NEVER
 
 SPIKE_DTYPE = np.dtype([("t", "<i8"), ("t_ps", "<i4"), ("node", "<i4"), ("index", "<i8")])
 _HORIZON_PS = 10 ** 18  # predicted crossings further than ~11.6 days ahead are not queued
@@ -71,6 +70,8 @@ class EventEngine:
         self._t0 = None if t0 is None else grid_origin(None, t0)
         self.dt_ps = seconds_to_ps(dt) if mode == "clocked" else None
         self._heap_capacity, self._out_capacity = heap_capacity, out_capacity
+        arrays = self.program.arrays
+        self._slots = ec.state_slots(arrays) if mode == "exact" and np.any(arrays.pop_cl) else None
         self.reset()
 
     @property
@@ -98,14 +99,10 @@ class EventEngine:
         self._bufs = ex.Buffers(np.empty(bs, np.int64), np.empty(bs, np.float64), np.empty(bs, np.int64),
                                 np.empty(bs, np.float64))
         self._memo = ex.new_memo(pr.n_memo if self.mode == "exact" else 0)
-        syn, spk = np.zeros(npop, np.int64), np.zeros(npop, np.int64)
         if self.mode == "exact":
-            self._st = ex.ExactState(
-                v=pr.init["v"].copy(), i=pr.init["i"].copy(), a=pr.init["a"].copy(),
-                t_last=np.zeros(n, np.int64), t_spike=np.full(n, NEVER, np.int64), t_pred=np.full(n, -1, np.int64),
-                touched=np.zeros(n, np.int8), touched_list=np.zeros(n, np.int64), n_touched=np.zeros(npop, np.int64),
-                syn=syn, spikes=spk)
+            self._st = ex.new_state(*(self._to_slots(pr.init[s]) for s in ("v", "i", "a")), npop)
         else:
+            syn, spk = np.zeros(npop, np.int64), np.zeros(npop, np.int64)
             f32 = (lambda x: x.astype(np.float64).astype(np.float32))
             self._st = ec_run.ClockedState(
                 v=f32(pr.init["v"]), i=f32(pr.init["i"]), a=f32(pr.init["a"]), ref=np.zeros(n, np.int32),
@@ -231,6 +228,15 @@ class EventEngine:
         eio.fill_spikes(s, *self._out, n, self._origin, unit)
         return s
 
+    def _to_slots(self, x):
+        """A copy of per-neuron values ``x`` (flat C order per population) in the exact state's layout
+        (``_event_compile.state_slots``)."""
+        if self._slots is None:
+            return x.copy()
+        out = np.empty_like(x)
+        out[self._slots] = x
+        return out
+
     # --- inspection ------------------------------------------------------------------------------
     @property
     def counts(self) -> dict:
@@ -258,7 +264,8 @@ class EventEngine:
         else:
             rel = _rel_ps(t, self._origin)
         ex.advance_all(pr.arrays, v, i, a, tl, rel)
-        return v[g0:g1].reshape(pr.pop_shapes[k])
+        where = np.arange(g0, g1) if self._slots is None else self._slots[g0:g1]
+        return v[where].reshape(pr.pop_shapes[k])
 
 
 def _rel_ps(t_us, origin: int) -> int:
