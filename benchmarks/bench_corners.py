@@ -44,9 +44,12 @@ def inputs(quick):
             yield rel, ev, w, h
 
 
-def bench_engine(ev, w, h, n_max=3000):
+def bench_engine(ev, w, h, n_max=3000, repeats=3):
     """The generic event engine on a 32x32 crop of the stream (it fans every relay spike out through the
-    9x9 kernels of 2 x 656 latches)."""
+    9x9 kernels of 2 x 656 latches): median wall and CPU seconds of ``repeats`` fresh engines' ``run``, and
+    the synaptic events of one run (``benchmarks/bench_engine_compare.py`` runs it against a previous tree)."""
+    import numpy as np
+
     from snn.engines import EventEngine
     from tasks.corners import build_network
     from tasks.corners.spiking import SpikingParams
@@ -58,11 +61,14 @@ def bench_engine(ev, w, h, n_max=3000):
     crop["y"] -= y0
     net = build_network(cw, ch, SpikingParams())
     EventEngine(net).run(crop[:50])  # compile
-    eng = EventEngine(net)
-    t0 = time.perf_counter()
-    eng.run(crop)
-    dt = time.perf_counter() - t0
-    return len(crop), dt
+    wall, cpu = [], []
+    for _ in range(repeats):
+        eng = EventEngine(net)
+        t0, c0 = time.perf_counter(), time.process_time()
+        eng.run(crop)
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    return len(crop), float(np.median(wall)), float(np.median(cpu)), eng.counts["synaptic_events"]
 
 
 def main():
@@ -81,9 +87,12 @@ def main():
             print(json.dumps(row), flush=True)
         if label.startswith("scene"):
             try:
-                n, dt = bench_engine(ev, w, h)
+                n, dt, dc, syn = bench_engine(ev, w, h, repeats=min(args.repeats, 3))
                 print(json.dumps({"name": "corners/snn-engine", "input": label + " (32x32 crop)", "events": n,
-                                  "events_per_s": n / dt, "us_per_event": dt / n * 1e6, "peer": None,
+                                  "events_per_s": n / dt, "us_per_event": dt / n * 1e6,
+                                  "synaptic_events": syn, "synaptic_events_per_s": syn / dt,
+                                  "synaptic_events_per_cpu_s": syn / dc, "target_synaptic_events_per_s": 40e6,
+                                  "load_average_1min": round(os.getloadavg()[0], 2), "peer": None,
                                   "ratio": None}), flush=True)
             except Exception as e:  # the generic engine is optional for this benchmark
                 print(json.dumps({"name": "corners/snn-engine", "error": f"{type(e).__name__}: {e}"[:200]}))
