@@ -7,11 +7,19 @@ general operator chain, delayed queue entries, predicted crossings of CubaLIF / 
 neuron and per-channel parameter rows), both must give the same spikes, counts and membranes bit for bit.
 """
 import numpy as np
+import pytest
 
 import snn
 from encoders.events import make_events
 from snn.engines import _event_compile as ec
 from snn.engines.event import EventEngine
+
+
+@pytest.fixture(autouse=True)
+def _every_multichannel_population(monkeypatch):
+    """The layout is chosen for populations of >= ``CHANNELS_LAST_MIN`` channels; these small networks get it
+    for every multi-channel population (the kernels are the same)."""
+    monkeypatch.setattr(ec, "CHANNELS_LAST_MIN", 2)
 
 
 def _net(rng):
@@ -46,6 +54,12 @@ def test_state_slots_are_a_permutation_channels_last():
     assert slots[off + (3 * h + 2) * w + 7] == off + (2 * w + 7) * c + 3
     assert not np.any(EventEngine(net, fast=False).program.pop_cl)
     assert not np.any(EventEngine(net, mode="clocked").program.pop_cl)  # the clocked state is untouched
+
+
+def test_channels_last_only_from_the_threshold_on(monkeypatch):
+    monkeypatch.setattr(ec, "CHANNELS_LAST_MIN", 5)
+    pr = EventEngine(_net(np.random.default_rng(0))).program
+    assert [int(pr.pop_cl[pr.pop_names.index(n)]) for n in ("cuba", "alif", "lif")] == [5, 0, 0]
 
 
 def test_channels_last_equals_c_order_bit_for_bit():

@@ -36,6 +36,11 @@ from . import _event_fanout as fo
 MAX_CHAIN_FANOUT = 1 << 24
 ROW_SHARED, ROW_CHANNEL, ROW_NEURON = 0, 1, 2
 PATH_GENERAL, PATH_TAPS = 0, 1  # a projection through the operator chain + buffers, or one fused conv walk
+# exact mode, fast=True: a (C, H, W) population with at least this many channels keeps its state channels-last
+# (``state_slots``). Measured with benchmarks/bench_engine_compare.py, CPU time, same run: 2.2x faster on the
+# spiking corner network (328 and 1312 channels), 0.9x on bench_event_engine.py's 4-channel LIF, so below 16
+# channels (two cache lines of float64 per pixel) the state stays in C order.
+CHANNELS_LAST_MIN = 16
 
 # What the kernels get: one namedtuple of arrays (numba takes it as one argument, cheaply).
 Arrays = namedtuple("Arrays", [
@@ -49,7 +54,7 @@ Arrays = namedtuple("Arrays", [
     "pop_drift",   # 1 when the free evolution changes the state (0: IF without bias current)
     "pop_cross",   # 1: crossings between inputs possible; 2: only when refractoriness ends; 0: never
     "pop_record",  # 1 when the population's spikes are returned
-    "pop_cl",      # exact mode: C when the state of a (C, H, W) population is stored channels-last, else 0
+    "pop_cl",      # exact mode: C when a (C, H, W) population's state is channels-last (CHANNELS_LAST_MIN), else 0
     "pop_hw",      # H * W of such a population (1 otherwise)
     "pp_ptr",      # out-projections of population p: pp_list[pp_ptr[p]:pp_ptr[p + 1]]
     "pp_list",
@@ -420,7 +425,7 @@ def compile_network(net, mode="exact", dt=None, method="exact", record=None, spa
                 pop_cross[k] = 2  # (a reset to a value at or below threshold never leaves v above it)
         pop_record[k] = int(name in record)
         shape = tuple(shapes[name])
-        if fast and mode == "exact" and len(shape) == 3 and shape[0] > 1 and shape[1] * shape[2] > 1:
+        if fast and mode == "exact" and len(shape) == 3 and shape[0] >= CHANNELS_LAST_MIN and shape[1] * shape[2] > 1:
             pop_cl[k], pop_hw[k] = shape[0], shape[1] * shape[2]
     pop_off[1:] = np.concatenate([[0], np.cumsum(pop_n[1:])])  # input (pop 0) has no state
     par = np.concatenate(par_rows) if par_rows else np.zeros((0, nb.N_EVENT_PARAMS))

@@ -35,8 +35,8 @@ together (the output channels of one pixel) and memoised for whole-microsecond e
 refractory drop is a select, not a branch (unpredictable once neurons fire). An IF population without
 bias current has no free evolution: its touches skip the last-update time.
 
-State layout (``state_slot``): with ``fast=True`` a ``(C, H, W)`` population's state arrays are indexed
-channels-last, ``pixel * C + channel``, while neuron indices everywhere else (touched lists, queue entries,
+State layout (``state_slot``): with ``fast=True`` a ``(C, H, W)`` population of at least
+``_event_compile.CHANNELS_LAST_MIN`` (16) channels has its state arrays indexed channels-last, ``pixel * C + channel``, while neuron indices everywhere else (touched lists, queue entries,
 output spikes, parameter rows) stay flat C order. A spike walked through a conv touches every output
 channel at a few pixels: in C order those targets lie ``H W`` elements apart, each in its own cache line
 and, at power-of-two strides, in the same cache sets. A perf profile of ``bench_corners.py``'s
