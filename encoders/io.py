@@ -26,7 +26,7 @@ def open(path, format: str | None = None, **options) -> EventStream:  # noqa: A0
     """Open an event file as a stream. ``format`` forces a reader by name; stream options
     (``chunk_events``, ``chunk_us``, ``start_us``, ``end_us``, ``on_disorder``) go to ``EventStream``,
     the rest to the reader."""
-    stream_kw = {k: options.pop(k) for k in _STREAM_KEYS if k in options}
+    stream_kw = {k: options.pop(k) for k in _STREAM_KEYS if k in options} if options else {}
     cls = reader_for(path, format)
     return EventStream(cls(path, **options), **stream_kw)
 
@@ -34,7 +34,7 @@ def open(path, format: str | None = None, **options) -> EventStream:  # noqa: A0
 def read(path, format: str | None = None, **options) -> Recording:
     """Read a whole file into a Recording."""
     with open(path, format, **options) as s:
-        return s.read()
+        return s.read(_detach=True)   # closed next: the reader's meta and counts pass on uncopied
 
 
 def write(path, source, format: str | None = None, width: int | None = None, height: int | None = None,
