@@ -74,3 +74,20 @@ def test_errors_are_one_line(argv, msg, capsys):
     assert main(argv) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("snn task: error:") and msg in err and "\n" not in err
+
+
+def test_run_fps_sets_the_video_frame_rate(tmp_path, capsys):
+    """--fps reaches the runner: five times the frames per simulated second give about five times the frames."""
+    import cv2
+    frames = {}
+    for fps in (20, 100):
+        d = tmp_path / f"fps{fps}"
+        assert main(["task", "run", "LineFollow-v0", "--controller", "classical", "--episodes", "1",
+                     "--env-arg", 'line={"length_m": 3.0}', "--fps", str(fps), "--out", str(d)]) == 0
+        cap = cv2.VideoCapture(str(d / "episode.mp4"))
+        n = 0
+        while cap.read()[0]:
+            n += 1
+        frames[fps] = n
+    capsys.readouterr()
+    assert frames[20] >= 2 and 4.0 <= frames[100] / frames[20] <= 6.0, frames

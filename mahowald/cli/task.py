@@ -21,6 +21,17 @@ from . import CLIError
 from ._args import duration
 
 
+def _positive_fps(text: str) -> float:
+    import argparse
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not v > 0:
+        raise argparse.ArgumentTypeError(f"must be > 0 frames per second, got {text}")
+    return v
+
+
 def register(sub):
     p = sub.add_parser("task", help="closed-loop tasks: gymnasium environments seen through the DVS simulator",
                        description="List, run and evaluate the closed-loop environments and their controllers.")
@@ -48,7 +59,7 @@ def register(sub):
         if name == "run":
             q.add_argument("--out", required=True, help="output folder")
             q.add_argument("--no-video", action="store_true", help="do not write the MP4")
-            q.add_argument("--fps", type=float, default=50.0, help="video frames per simulated second")
+            q.add_argument("--fps", type=_positive_fps, default=50.0, help="video frames per simulated second")
         else:
             q.add_argument("--json", action="store_true", help="print one JSON object")
             q.add_argument("--against", default=None, metavar="CONTROLLER",
@@ -108,7 +119,8 @@ def _evaluate(spec, controller, args, records=None, video=None):
         return evaluate(spec.name, controller, episodes=args.episodes, seed=args.seed,
                         env_kwargs=_env_kwargs(args),
                         controller_options=_kv(args.controller_arg, "--controller-arg"),
-                        progress=not args.no_progress and sys.stderr.isatty(), records=records, first_video=video)
+                        progress=not args.no_progress and sys.stderr.isatty(), records=records, first_video=video,
+                        fps=getattr(args, "fps", 50.0))
     except TypeError as e:
         raise CLIError(f"bad parameter: {e}") from None
 

@@ -113,11 +113,11 @@ def run_episode(env, controller, seed: int | None = None, record: bool = True, v
 
 def evaluate(task: str, controller: str, episodes: int = 20, seed: int = 0, env_kwargs: dict | None = None,
              controller_options: dict | None = None, progress: bool = False, records: list | None = None,
-             first_video: str | None = None) -> dict:
+             first_video: str | None = None, fps: float = 50.0) -> dict:
     """Run ``episodes`` episodes (seeds ``seed``, ``seed + 1``, ...) of ``controller`` on ``task`` and
     summarise them: the keys of ``EVAL_KEYS`` plus the task's metric (``TaskSpec.metric``) and its
     report's extra figures. ``records``: a list to receive the ``EpisodeRecord``s; ``first_video``: write
-    the first episode as MP4 there."""
+    the first episode as MP4 there, ``fps`` frames per simulated second."""
     import gymnasium
     spec = get_task(task)
     kwargs = dict(env_kwargs or {})
@@ -132,7 +132,7 @@ def evaluate(task: str, controller: str, episodes: int = 20, seed: int = 0, env_
             from tqdm import tqdm
             bar = tqdm(total=episodes, unit="episode", desc=f"{spec.name} {controller}", leave=False, disable=None)
         for k in range(episodes):
-            recs.append(run_episode(env, ctl, seed=seed + k, video=first_video if k == 0 else None))
+            recs.append(run_episode(env, ctl, seed=seed + k, video=first_video if k == 0 else None, fps=fps))
             if bar is not None:
                 bar.update(1)
         if bar is not None:
