@@ -167,4 +167,18 @@ def events_from_obs(obs) -> np.ndarray:
     return ev
 
 
-__all__ = ["EventCamera", "events_from_obs", "OBS_TYPES", "EVENT_COLUMNS"]
+def feed_obs(engine, obs, info) -> float:
+    """Run ``engine`` (an ``EventEngine`` at rest at the episode's ``t = 0``, ``t0=0``) on the events of
+    ``obs`` up to the step's time ``info["t"]``, or only let it leak there when the step brought none;
+    returns that time (us), where the controller reads the network. The one engine step every spiking
+    controller takes."""
+    t_end = info["t"] * 1e6
+    ev = events_from_obs(obs)
+    if len(ev):
+        engine.run(ev, until_t=t_end)
+    elif t_end > 0:
+        engine.flush(t_end)
+    return t_end
+
+
+__all__ = ["EventCamera", "events_from_obs", "feed_obs", "OBS_TYPES", "EVENT_COLUMNS"]

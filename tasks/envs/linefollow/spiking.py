@@ -32,8 +32,8 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 import snn
-from encoders.events import EVENT_DTYPE
 
+from ..camera import feed_obs
 from ..controller import Controller
 
 
@@ -109,15 +109,7 @@ class SpikingLineFollower(Controller):
 
     def act(self, obs, info):
         p = self.params
-        n = int(obs["count"])
-        t_end = info["t"] * 1e6
-        if n:
-            a = np.asarray(obs["events"])[:n]
-            ev = np.empty(n, EVENT_DTYPE)
-            ev["t"], ev["x"], ev["y"], ev["p"] = a[:, 0], a[:, 1], a[:, 2], a[:, 3]
-            self.engine.run(ev, until_t=t_end)
-        elif t_end > 0:
-            self.engine.flush(t_end)
+        t_end = feed_obs(self.engine, obs, info)
         v = self.engine.potential("motor", t=t_end)
         if v[1] > p.lost_below and v[3] > p.lost_below:      # else: keep the last estimate
             self._x = float(v[0] / v[1])

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..camera import events_from_obs
+from ..camera import feed_obs
 from .classical import ThrottleProfile
 from .spiking import SpikingDriver, build_network
 
@@ -40,12 +40,7 @@ def place_traces(env, teacher, student: SpikingDriver, episodes: int = 3, seed: 
         teacher.reset(env, seed + e)
         eng.reset()
         while True:
-            t_end = info["t"] * 1e6
-            ev = events_from_obs(obs)
-            if len(ev):
-                eng.run(ev, until_t=t_end)
-            elif t_end > 0:
-                eng.flush(t_end)
+            t_end = feed_obs(eng, obs, info)
             X.append(np.array(eng.potential("drive", t=t_end), np.float64))
             a = teacher.act(obs, info)
             U.append(float(a[0]))

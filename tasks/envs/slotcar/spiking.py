@@ -47,6 +47,7 @@ import numpy as np
 import snn
 from encoders.events import EVENT_DTYPE
 
+from ..camera import feed_obs
 from ..controller import Controller
 from .classical import ThrottleProfile, default_profile_path
 from .track import Track
@@ -182,15 +183,7 @@ class SpikingDriver(Controller):
 
     def act(self, obs, info):
         p = self.params
-        n = int(obs["count"])
-        t_end = info["t"] * 1e6
-        if n:
-            a = np.asarray(obs["events"])[:n]
-            ev = np.empty(n, EVENT_DTYPE)
-            ev["t"], ev["x"], ev["y"], ev["p"] = a[:, 0], a[:, 1], a[:, 2], a[:, 3]
-            self.engine.run(ev, until_t=t_end)
-        elif t_end > 0:
-            self.engine.flush(t_end)
+        t_end = feed_obs(self.engine, obs, info)
         v = self.drive(t_end)
         if v[2] < p.lost_below:
             return np.array([p.start_throttle, 0.0], np.float32)
