@@ -113,7 +113,12 @@ def train_run(data, out, dataset: str = "list", model: str = "nmnist", split: st
     if rank == 0:                  # after Trainer: a refused resume leaves the folder as it was
         from .trainer import _atomic_write
         _atomic_write(out / CONFIG, json.dumps(conf, indent=1).encode())
-    history = trainer.fit()
+    try:
+        history = trainer.fit()
+    except BaseException:
+        trainer.close(wait=False)
+        raise
+    trainer.close()
     info = json.loads((out / "run.json").read_text()) if rank == 0 and (out / "run.json").is_file() else {}
     return {"run": str(out), "epochs": trainer.epoch, "history": history, "final": info.get("final", {}),
             "skipped": info.get("skipped", report["skipped"]), "wall_seconds": info.get("wall_seconds"),

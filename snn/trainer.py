@@ -52,7 +52,9 @@ the network is wrapped in ``DistributedDataParallel`` (gradients averaged by tor
 CPU, NCCL on CUDA), each process takes ``batch_size / N`` samples of every global batch through the
 ``DistributedSampler``, metrics are summed over processes, and only rank 0 logs, draws and writes
 checkpoints. With a dataset size that is a multiple of the global batch, the weights equal one process's
-on the same global batch, within float tolerance (tested with 2 gloo processes).
+on the same global batch, within float tolerance (tested with 2 gloo processes). ``fit`` returns in every
+process together; end a script with ``trainer.close()`` (or ``with Trainer(...) as trainer:``), which
+destroys the process group the trainer started.
 """
 from __future__ import annotations
 
@@ -196,15 +198,20 @@ def amp_settings(amp: str, device) -> dict:
     return {"enabled": True, "dtype": torch.float16, "scaler": True, "reason": "float16 on CUDA"}
 
 
+_STARTED_GROUP = False        # whether distributed_context started the process group (Trainer.close ends it)
+
+
 def distributed_context() -> tuple[int, int]:
     """``(rank, world_size)``; starts the process group from torchrun's environment (``WORLD_SIZE`` > 1)
     when nobody has yet (gloo on CPU, NCCL when CUDA is there)."""
+    global _STARTED_GROUP
     import torch.distributed as dist
     if not dist.is_available():
         return 0, 1
     if not dist.is_initialized() and int(os.environ.get("WORLD_SIZE", "1")) > 1:
         backend = "nccl" if torch.cuda.is_available() else "gloo"
         dist.init_process_group(backend)
+        _STARTED_GROUP = True
     if dist.is_initialized():
         return dist.get_rank(), dist.get_world_size()
     return 0, 1
@@ -505,7 +512,40 @@ class Trainer:
             if self.rank == 0:
                 self._finish(time.perf_counter() - run_t0, time.process_time() - cpu_t0, final,
                              eval_data is self.val_data)
+        self._wait_for_all()        # no process leaves fit while rank 0 still writes the run's files
         return self.history
+
+    def _wait_for_all(self):
+        if self.world > 1:
+            import torch.distributed as dist
+            if dist.is_initialized():
+                dist.barrier()
+
+    def close(self, wait: bool = True):
+        """End this process's part in a distributed run; a no-op in a single process, safe to call twice.
+        Waits for every process (``wait``; pass False after an error, when the others may be gone), unwraps
+        the ``DistributedDataParallel`` model and, when :func:`distributed_context` started the process group,
+        destroys it. A torchrun worker that exits without this can abort in torch's teardown
+        ("terminate called without an active exception") while another process still works.
+        ``with Trainer(...) as tr:`` calls it on leaving the block."""
+        global _STARTED_GROUP
+        if self.model is not self.engine:
+            if wait:
+                self._wait_for_all()
+            self.model = self.engine                      # drop DDP (its reducer holds the process group)
+            import gc
+            gc.collect()
+        import torch.distributed as dist
+        if _STARTED_GROUP and dist.is_available() and dist.is_initialized():
+            dist.destroy_process_group()
+            _STARTED_GROUP = False
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, exc, tb):
+        self.close(wait=exc_type is None)
+        return False
 
     def _early_stopping(self, row):
         c = self.cfg

@@ -20,7 +20,8 @@ def train(data, out=None):
     net = trainkit.net(seed=5)
     cfg = TrainConfig(epochs=2, batch_size=8, lr=5e-3, schedule="onecycle", grad_clip=5.0, seed=5)
     tr = Trainer(net, ds, ds, config=cfg, out=out, progress=False)
-    tr.fit()
+    with tr:
+        tr.fit()
     w = {n: node.weight for n, node in net.nodes.items() if hasattr(node, "weight")}
     w.update({f"{n}.bias": node.bias for n, node in net.nodes.items() if getattr(node, "bias", None) is not None})
     return tr, w
@@ -28,9 +29,6 @@ def train(data, out=None):
 
 if __name__ == "__main__":
     tr, w = train(sys.argv[1], Path(sys.argv[2]).parent / "run")
-    import torch.distributed as dist
     if tr.rank == 0:
         np.savez(sys.argv[2], world=tr.world, val_accuracy=tr.history[-1]["val_accuracy"],
                  train_loss=tr.history[-1]["train_loss"], **w)
-    if dist.is_initialized():
-        dist.destroy_process_group()

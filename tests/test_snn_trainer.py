@@ -185,3 +185,21 @@ def test_activity_counts_equal_the_event_engine():
     assert s["synops_per_sample"] == pytest.approx(ee.counts["synaptic_events"], rel=1e-6)
     assert s["spikes_per_sample"]["1"] == ee.counts["per_node"]["1"]["spikes"] > 0
     assert s["spike_rate_hz"]["5"] == pytest.approx(ee.counts["per_node"]["5"]["spikes"] / (5 * 20 * 1e-3))
+
+
+def test_close_leaves_a_process_group_the_caller_started(data, tmp_path):
+    """close() ends only a group that distributed_context started; the caller's survives, close is idempotent."""
+    import torch.distributed as dist
+    if not dist.is_available() or not dist.is_gloo_available():
+        pytest.skip("torch without gloo")
+    dist.init_process_group("gloo", init_method=f"file://{tmp_path / 'store'}", rank=0, world_size=1)
+    try:
+        train, val = trainkit.load(data)
+        with Trainer(trainkit.net(seed=1), train, val, config=TrainConfig(epochs=1, batch_size=8),
+                     progress=False) as tr:
+            tr.fit()
+        assert tr.world == 1 and tr.model is tr.engine
+        tr.close()
+        assert dist.is_initialized()
+    finally:
+        dist.destroy_process_group()
