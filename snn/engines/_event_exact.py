@@ -54,7 +54,7 @@ import numpy as np
 
 from .._jit import inline, kernel
 from ..neurons import rules
-from ..neurons.base import ALIF, CUBALIF, LI, P_GAIN, P_REFRAC_PS, P_TAU, P_VINF, P_VTH, PS
+from ..neurons.base import ALIF, CUBALIF, LI, LIF, P_GAIN, P_REFRAC_PS, P_TAU, P_VINF, P_VTH, PS
 from ..neurons.lif import lif_decay, lif_relax
 from . import _event_fanout as fo
 from . import _event_heap as eh
@@ -136,12 +136,18 @@ def row_of(pr, p, j):
 def state_slot(pr, p, j):
     """Index into the state arrays of neuron ``j`` (flat C order) of population ``p``: ``pop_off[p] + j``, or
     channels-last ``pop_off[p] + pixel * C + channel`` where ``pop_cl[p] = C`` (``_event_compile.state_slots``)."""
-    c = pr.pop_cl[p]
-    if c == 0:
-        return pr.pop_off[p] + j
-    hw = pr.pop_hw[p]
+    return slot_at(pr.pop_off[p], pr.pop_cl[p], pr.pop_hw[p], j)
+
+
+@inline
+def slot_at(off, cl, hw, j):
+    """``state_slot`` from the population's ``pop_off``, ``pop_cl``, ``pop_hw`` as values (a loop over one
+    population reads them once: inside it they are reloaded per neuron, since a store to any int64 state
+    array might alias them)."""
+    if cl == 0:
+        return off + j
     ch = j // hw
-    return pr.pop_off[p] + (j - ch * hw) * c + ch
+    return off + (j - ch * hw) * cl + ch
 
 
 @inline
@@ -530,7 +536,7 @@ def input_group_projection(pr):
 
 
 @inline
-def _input_groups(st, pr, memo, q, out, ctl, in_t, in_idx, t_limit, inclusive, horizon, proj):
+def _input_groups(st, pr, memo, q, out, ctl, in_t, in_idx, t_limit, inclusive, horizon, proj, tgt):
     """Whole time groups made of input events alone, for a network whose input's only projection is
     ``proj`` (``input_group_projection``: the camera front end, conv -> LIF and nothing after it): every
     input at ``t`` is delivered, then the population's touched neurons are tested, as the three stages do
@@ -542,13 +548,12 @@ def _input_groups(st, pr, memo, q, out, ctl, in_t, in_idx, t_limit, inclusive, h
     o = pr.proj_op0[proj]
     p = pr.proj_dst[proj]
     geo = fo.conv_geometry(pr.op_ip, o)
-    tgt = _target(pr, p)
-    off, model = tgt[0], tgt[1]
+    off, model, rmode, row0, cl = tgt[0], tgt[1], tgt[4], tgt[5], tgt[10]
+    hw = pr.pop_hw[p]
     cross = pr.pop_cross[p]
     rec = pr.pop_record[p] != 0
     par, iaux, W = pr.par, pr.iaux, pr.W
-    row0 = pr.pop_row[p]
-    per_row = pr.pop_rmode[p] != ROW_SHARED
+    per_row = rmode != ROW_SHARED
     th, refr = par[row0, P_VTH], par[row0, P_REFRAC_PS]
     v, i, a, t_last, t_spike, t_pred, touched, touched_list = (st.v, st.i, st.a, st.t_last, st.t_spike, st.t_pred,
                                                                st.touched, st.touched_list)
@@ -582,7 +587,7 @@ def _input_groups(st, pr, memo, q, out, ctl, in_t, in_idx, t_limit, inclusive, h
             nsyn += n
         for pos in range(nd):
             j = touched_list[np.uint64(off + pos)]
-            g = state_slot(pr, p, j)
+            g = slot_at(off, cl, hw, j)
             row = row_of(pr, p, j) if per_row else row0
             fired = _fires(v, a, t_spike, t_pred, par, model, cross, per_row, th, refr, g, row, t)
             if fired:
@@ -604,16 +609,41 @@ def _input_groups(st, pr, memo, q, out, ctl, in_t, in_idx, t_limit, inclusive, h
     st.syn[p] += nsyn
 
 
+@inline
+def _plain_lif(tgt):
+    """Whether a target (``_target``) is the camera front end's usual LIF population: one shared parameter
+    row, a memoised decay, flat C-order state. ``run_exact`` then calls ``_input_groups`` with those
+    values fixed as constants (``_fixed_lif``): the same source, but LLVM drops every branch on the model,
+    the row mode and the layout from its per-synapse and per-neuron loops. Measured on
+    ``benchmarks/bench_event_engine.py`` (exact mode, CPU time, same run as the code before issue 10, which
+    had this loop hand-written for LIF): without it the rules' generality cost ~10 %."""
+    off, model, memo_row, drift, rmode, row0, tau, v_inf, gain, refr, cl = tgt
+    return model == LIF and memo_row >= 0 and drift != 0 and rmode == ROW_SHARED and cl == 0
+
+
+@inline
+def _fixed_lif(tgt):
+    """``tgt`` with the values ``_plain_lif`` checked replaced by constants."""
+    off, model, memo_row, drift, rmode, row0, tau, v_inf, gain, refr, cl = tgt
+    return (off, LIF, memo_row, 1, ROW_SHARED, row0, tau, v_inf, gain, refr, 0)
+
+
 @kernel
 def run_exact(pr, st, q, bufs, out, memo, in_t, in_idx, ctl, t_limit, inclusive, horizon):
     """Process time groups at ``t < t_limit`` (``<=`` when ``inclusive``); times in picoseconds."""
     n_in = in_t.shape[0]
     npop = pr.pop_model.shape[0]
     groups = input_group_projection(pr)
+    tgt = _target(pr, pr.proj_dst[groups]) if groups >= 0 else _target(pr, 0)
+    plain = _plain_lif(tgt)
     while True:
         if ctl[CTL_PHASE] == BETWEEN:
             if groups >= 0 and ctl[CTL_INPUT] < n_in and (q.size[eh.COUNT] == 0 or q.t[0] > in_t[ctl[CTL_INPUT]]):
-                _input_groups(st, pr, memo, q, out, ctl, in_t, in_idx, t_limit, inclusive, horizon, groups)
+                if plain:  # the same code with the model, the row mode and the layout fixed: see _plain_lif
+                    _input_groups(st, pr, memo, q, out, ctl, in_t, in_idx, t_limit, inclusive, horizon, groups,
+                                  _fixed_lif(tgt))
+                else:
+                    _input_groups(st, pr, memo, q, out, ctl, in_t, in_idx, t_limit, inclusive, horizon, groups, tgt)
             tin = in_t[ctl[CTL_INPUT]] if ctl[CTL_INPUT] < n_in else eh.EMPTY
             t = min(tin, eh.top_time(q))
             if t == eh.EMPTY or t > t_limit or (t == t_limit and not inclusive):
