@@ -27,3 +27,31 @@ def kernel(fn):
 
 def inline(fn):
     return numba.njit(cache=True, inline="always", error_model="numpy")(fn)
+
+
+class Specialised:
+    """A kernel called without numba's per-call type dispatch, for a caller whose argument types never
+    change (an engine calling its kernels with its own arrays).
+
+    A dispatcher call types every argument before it runs the compiled code; for the event engine's
+    namedtuples of arrays that took ~20 us per call (measured on the slot-car driver's network, which calls
+    ``EventEngine.run`` and ``potential`` every 1.5 ms), the compiled entry point itself ~1.6 us. The first
+    call goes through the dispatcher (compiling or loading the cache as usual) and keeps the entry point of
+    the overload it chose; later calls use it directly. ``check()`` (tests) re-types the arguments and says
+    whether they still match."""
+
+    __slots__ = ("kernel", "_entry", "_sig")
+
+    def __init__(self, kernel_fn):
+        self.kernel, self._entry, self._sig = kernel_fn, None, None
+
+    def __call__(self, *args):
+        if self._entry is None:
+            out = self.kernel(*args)
+            self._sig = tuple(self.kernel.typeof_pyval(a) for a in args)
+            self._entry = self.kernel.overloads[self._sig].entry_point
+            return out
+        return self._entry(*args)
+
+    def check(self, *args) -> bool:
+        return self._sig is None or tuple(self.kernel.typeof_pyval(a) for a in args) == self._sig

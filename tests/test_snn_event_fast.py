@@ -115,13 +115,17 @@ def _input_conv_net(rng, kind):
         layer = snn.Conv2d(weight=rng.uniform(-0.2, 0.9, (4, 1, 3, 3)), bias=None, padding=2, stride=2,
                            dilation=2, groups=2)
         pop = snn.LIF(tau=4e-3, r=2e-3, threshold=0.8, refractory=0.5e-3)
-    else:
+    elif kind == "pool":
         layer = snn.SumPool2d(2, stride=1)
         pop = snn.LIF(tau=3e-3, r=3e-3, threshold=1.5, refractory=2e-3)
+    else:  # not the plain LIF that run_exact specialises the loop for (_event_exact._plain_lif)
+        layer = snn.Conv2d(weight=rng.uniform(-0.3, 1.0, (3, 2, 3, 3)), bias=None, padding=1)
+        pop = (snn.IF(r=0.5, threshold=1.5, refractory=1e-3) if kind == "if" else
+               snn.LIF(tau=5e-3, r=5e-3, threshold=rng.uniform(0.8, 1.4, (3, 11, 13)), refractory=1e-3))
     return snn.Sequential(layer, pop, input_shape=(2, 11, 13))
 
 
-@pytest.mark.parametrize("kind", ["conv", "strided", "pool"])
+@pytest.mark.parametrize("kind", ["conv", "strided", "pool", "if", "per_neuron"])
 def test_input_group_loop_equals_general_fed_in_chunks_with_tiny_buffers(kind):
     rng = np.random.default_rng(5)
     net = _input_conv_net(rng, kind)
@@ -146,6 +150,30 @@ def test_input_group_loop_equals_general_fed_in_chunks_with_tiny_buffers(kind):
     if kind == "conv":  # spikes at the end of refractoriness, between inputs: the queue interleaved
         spike_ps = (b["t"] - fast.t0) * 1_000_000 + b["t_ps"]
         assert not np.all(np.isin(spike_ps, np.rint((t - fast.t0) * 1e6).astype(np.int64)))
+
+
+def test_small_live_feeds_equal_one_run():
+    """Camera events fed a few at a time (0, 1, 2, ... events per call, float step ends), as a controller
+    does, give one run's spikes: the kernels called without type dispatch (``snn._jit.Specialised``) see the
+    types they were resolved for, whatever the chunk."""
+    rng = np.random.default_rng(8)
+    net = _input_conv_net(rng, "conv")
+    n = 3000
+    t = np.sort(rng.integers(1, 30_000, n))
+    ev = make_events(t, rng.integers(0, 13, n), rng.integers(0, 11, n), rng.integers(0, 2, n))
+    ref_eng = EventEngine(net, t0=0)
+    ref = ref_eng.run(ev, until_t=30_000)
+    live = EventEngine(net, t0=0)
+    got, k, step = [], 0, 0
+    while k < n:
+        end = 250.0 * (step + 1)
+        m = int(np.searchsorted(t, end, side="right"))
+        got.append(live.run(ev[k:m], until_t=end) if m > k else live.flush(end))
+        k, step = m, step + 1
+    got.append(live.flush(30_000))
+    np.testing.assert_array_equal(np.concatenate(got), ref)
+    np.testing.assert_array_equal(live.potential("1", t=30_000.5), ref_eng.potential("1", t=30_000.5))
+    assert live.counts == ref_eng.counts
 
 
 def test_input_group_loop_on_grid_matches_the_clocked_engine():

@@ -42,6 +42,7 @@ import numpy as np
 from encoders.errors import TimeOrderError
 from encoders.timeline import PS_PER_US, grid_origin, seconds_to_ps
 
+from .._jit import Specialised
 from . import _event_clocked as ec_run
 from . import _event_compile as ec
 from . import _event_exact as ex
@@ -72,6 +73,9 @@ class EventEngine:
         self._heap_capacity, self._out_capacity = heap_capacity, out_capacity
         arrays = self.program.arrays
         self._slots = ec.state_slots(arrays) if mode == "exact" and np.any(arrays.pop_cl) else None
+        # the kernels, called with this engine's own arrays only: without per-call type dispatch
+        self._run = Specialised(ex.run_exact if mode == "exact" else ec_run.run_clocked)
+        self._advance_all = Specialised(ex.advance_all)
         self.reset()
 
     @property
@@ -150,8 +154,11 @@ class EventEngine:
             raise TimeOrderError("input chunk starts before the previous chunk ended")
         if tt.size:
             self._last_input = int(tt[-1])
-        self._pending_t = np.concatenate([self._pending_t, tt])
-        self._pending_i = np.concatenate([self._pending_i, idx])
+        if self._pending_t.size:
+            self._pending_t = np.concatenate([self._pending_t, tt])
+            self._pending_i = np.concatenate([self._pending_i, idx])
+        else:  # (the usual live case: everything before was processed)
+            self._pending_t, self._pending_i = np.ascontiguousarray(tt, np.int64), np.ascontiguousarray(idx, np.int64)
 
     def _us(self, rel_ps) -> float:
         return self._origin + int(rel_ps) / PS_PER_US
@@ -203,12 +210,12 @@ class EventEngine:
         arrays = self.program.arrays
         while True:
             if self.mode == "exact":
-                status = ex.run_exact(arrays, self._st, self._queue, self._bufs, self._out, self._memo,
-                                      self._pending_t, self._pending_i, ctl, limit, inclusive, _HORIZON_PS)
+                status = self._run(arrays, self._st, self._queue, self._bufs, self._out, self._memo,
+                                   self._pending_t, self._pending_i, ctl, int(limit), bool(inclusive), _HORIZON_PS)
             else:
                 k_limit = limit + 1 if inclusive else limit
-                status = ec_run.run_clocked(arrays, self._st, self._queue, self._bufs, self._out,
-                                            self._pending_t, self._pending_i, ctl, k_limit)
+                status = self._run(arrays, self._st, self._queue, self._bufs, self._out,
+                                   self._pending_t, self._pending_i, ctl, int(k_limit))
             if ctl[ex.CTL_NOUT]:
                 chunks.append(self._spikes(int(ctl[ex.CTL_NOUT])))
                 ctl[ex.CTL_NOUT] = 0
@@ -263,8 +270,8 @@ class EventEngine:
             rel = 0
         else:
             rel = _rel_ps(t, self._origin)
-        ex.advance_all(pr.arrays, v, i, a, tl, rel)
-        where = np.arange(g0, g1) if self._slots is None else self._slots[g0:g1]
+        self._advance_all(pr.arrays, v, i, a, tl, int(rel))
+        where = slice(g0, g1) if self._slots is None else self._slots[g0:g1]
         return v[where].reshape(pr.pop_shapes[k])
 
 
@@ -335,6 +342,9 @@ def _early_message(origin):
             "(EventEngine(t0=...) sets the origin; by default it is the first input's time)")
 
 
+_XYP = {}  # Specialised xyp_indices per kind of field arrays: a small feed's dispatch cost
+
+
 def _fast_xyp(ev, names, shape, origin):
     """``input_indices`` for integer camera events (t, x, y[, p]) in one numba pass (the same
     arithmetic and the same errors as the numpy path); None where that path is needed."""
@@ -349,8 +359,13 @@ def _fast_xyp(ev, names, shape, origin):
     h, w = int(shape[-2]), int(shape[-1])
     t_rel = np.empty(ev.shape[0], np.int64)
     idx = np.empty(ev.shape[0], np.int64)
-    status = eio.xyp_indices(fields[0], fields[1], fields[2], fields[3] if polarity else fields[1], h, w,
-                             polarity, np.int64(origin), t_rel, idx)
+    # one compiled call per kind of field arrays (what numba types: dtype, layout, alignment, writeable)
+    key = (polarity,) + tuple((f.dtype.str, f.flags.c_contiguous, f.flags.aligned, f.flags.writeable) for f in fields)
+    call = _XYP.get(key)
+    if call is None:
+        call = _XYP.setdefault(key, Specialised(eio.xyp_indices))
+    status = call(fields[0], fields[1], fields[2], fields[3] if polarity else fields[1], int(h), int(w),
+                  bool(polarity), int(origin), t_rel, idx)
     if status == eio.BAD_COORD:
         raise ValueError(f"event coordinates outside the input's {w}x{h} pixels")
     if status == eio.BAD_SPAN:
