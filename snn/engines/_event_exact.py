@@ -542,9 +542,12 @@ def _input_groups(st, pr, memo, q, out, ctl, in_t, in_idx, t_limit, inclusive, h
     input at ``t`` is delivered, then the population's touched neurons are tested, as the three stages do
     (the same helpers, the same order), with everything the stages read per group read once per run of
     groups. Stops before a group it cannot finish in one go (a queue entry due at or before it, the time
-    limit, an output or queue buffer that might fill up) and leaves it to the stages. This fast path is
-    what ``benchmarks/bench_event_engine.py`` measures in exact mode (about 1.5x the stages' speed there);
-    ``tests/test_snn_event_fast.py`` checks it against the general path (``fast=False``)."""
+    limit, an output or queue buffer that might fill up) and leaves it to the stages. ``tgt`` is the
+    population's ``_target``, or for a plain LIF the same with constants (``_plain_lif``). This fast path is
+    what ``benchmarks/bench_event_engine.py`` measures in exact mode (about 1.5x the stages' speed there;
+    with the constants as fast as the hand-written LIF loop of the code before issue 10, same run);
+    ``tests/test_snn_event_fast.py`` checks it against the general path (``fast=False``), for plain LIF,
+    IF and per-neuron-parameter front ends."""
     o = pr.proj_op0[proj]
     p = pr.proj_dst[proj]
     geo = fo.conv_geometry(pr.op_ip, o)
