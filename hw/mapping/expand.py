@@ -448,6 +448,30 @@ def _conv_taps(proj: Projection, count=False):
         yield a, cig, c, d, float(w[a, b, c, d]), n
 
 
+def per_synapse(proj: Projection, values: np.ndarray, s: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """``values`` (an array shaped like the projection's weights: its quantised weights, TrueNorth axon
+    types, ...) read at each synapse ``s -> d`` of :func:`synapses`: for a convolution, the tap that links
+    them."""
+    if proj.kind == "one_to_one":
+        return values.reshape(-1)[d]
+    if proj.kind == "dense":
+        return values[d, s]
+    if proj.kind == "pool_dense":
+        return values[d, _pool_index(proj.in_shape, proj.pool)[s]]
+    cout, cin_g, _, _ = proj.weight.shape
+    _, H, W = proj.in_shape
+    _, Ho, Wo = proj.out_shape
+    co = d // (Ho * Wo)
+    oy = (d // Wo) % Ho
+    ox = d % Wo
+    ci = s // (H * W)
+    iy = (s // W) % H
+    ix = s % W
+    ky = (iy - oy * proj.stride[0] + proj.padding[0]) // proj.dilation[0]
+    kx = (ix - ox * proj.stride[1] + proj.padding[1]) // proj.dilation[1]
+    return values[co, ci - (co // (cout // proj.groups)) * cin_g, ky, kx]
+
+
 def _pool_index(in_shape, pool):
     """Pooled flat index of every pre-pool neuron (-1: outside every window). Needs stride == kernel."""
     (kh, kw), (sh, sw), _ = pool

@@ -175,29 +175,8 @@ def _types_of(proj, qnet, s, d):
 
 
 def _types_of_uncached(proj, qnet, s, d):
-    qp = qnet.projs[proj.name]
-    t = qp.types
-    if proj.kind == "one_to_one":
-        return t.reshape(-1)[d]
-    if proj.kind in ("dense",):
-        return t[d, s]
-    if proj.kind == "pool_dense":
-        from .expand import _pool_index
-        return t[d, _pool_index(proj.in_shape, proj.pool)[s]]
-    # conv: recover the tap of each synapse
-    cout, cin_g, kh, kw = proj.weight.shape
-    _, H, W = proj.in_shape
-    _, Ho, Wo = proj.out_shape
-    co = d // (Ho * Wo)
-    oy = (d // Wo) % Ho
-    ox = d % Wo
-    ci = s // (H * W)
-    iy = (s // W) % H
-    ix = s % W
-    ky = (iy - oy * proj.stride[0] + proj.padding[0]) // proj.dilation[0]
-    kx = (ix - ox * proj.stride[1] + proj.padding[1]) // proj.dilation[1]
-    cig = ci - (co // (cout // proj.groups)) * cin_g
-    return t[co, cig, ky, kx]
+    from .expand import per_synapse
+    return per_synapse(proj, qnet.projs[proj.name].types, s, d)
 
 
 def _csr(n, dst, key):

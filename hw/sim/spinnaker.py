@@ -32,10 +32,11 @@ import numba
 import numpy as np
 
 from ..mapping import tables as T
-from ..mapping.expand import synapses
+from ..mapping.expand import per_synapse, synapses
 from ..mapping.partition import fit_core_bases
 from ..mapping.place import HEX_DIRS
 from ..mapping.quantise import FRAC, ONE, STATE_MAX
+from ._spikes import run_growing, split_by_population
 
 LIF, IF, LI, SOURCE = 0, 1, 2, 3
 EXC, INH = 0, 1
@@ -162,7 +163,7 @@ def build(mapping) -> _Program:
     for proj in g.projections:
         qp = q.projs[proj.name]
         s, d, _, dl = synapses(proj)
-        wq = _q_of_synapses(proj, qp.q, s, d)
+        wq = per_synapse(proj, qp.q, s, d)
         keep = wq != 0
         s, d, dl, wq = s[keep], d[keep], dl[keep], wq[keep]
         delay = m * dl + q.schedule.stage[proj.dst] - q.schedule.stage[proj.src]
@@ -221,29 +222,6 @@ def build(mapping) -> _Program:
     prog.h_of = h_of
     prog.names = names
     return prog
-
-
-def _q_of_synapses(proj, q, s, d):
-    """The integer weight of each synapse (s -> d) from the quantised weight array."""
-    if proj.kind == "one_to_one":
-        return q.reshape(-1)[d]
-    if proj.kind == "dense":
-        return q[d, s]
-    if proj.kind == "pool_dense":
-        from ..mapping.expand import _pool_index
-        return q[d, _pool_index(proj.in_shape, proj.pool)[s]]
-    cout, cin_g, kh, kw = proj.weight.shape
-    _, H, W = proj.in_shape
-    _, Ho, Wo = proj.out_shape
-    co = d // (Ho * Wo)
-    oy = (d // Wo) % Ho
-    ox = d % Wo
-    ci = s // (H * W)
-    iy = (s // W) % H
-    ix = s % W
-    ky = (iy - oy * proj.stride[0] + proj.padding[0]) // proj.dilation[0]
-    kx = (ix - ox * proj.stride[1] + proj.padding[1]) // proj.dilation[1]
-    return q[co, ci - (co // (cout // proj.groups)) * cin_g, ky, kx]
 
 
 @numba.njit(cache=True)
@@ -367,8 +345,6 @@ def simulate(mapping, raster: np.ndarray, n_steps: int | None = None, prog: _Pro
     o = np.lexsort((h_in, tick))
     scale_raw = int(round(ONE / (mapping.target.tick_s * 1e3)))
     cap = max(1 << 16, int(cnt.sum()) * 64)
-    out_tick = np.empty(cap, np.int64)
-    out_h = np.empty(cap, np.int64)
     counts = np.zeros(8, np.int64)
     li = [n for n, p in g.populations.items() if p.kind == "li"]
     rec_h = np.concatenate([prog.h_of[n] for n in li]) if li else np.zeros(0, np.int64)
@@ -377,28 +353,15 @@ def simulate(mapping, raster: np.ndarray, n_steps: int | None = None, prog: _Pro
     rec_v = np.zeros((T_steps if li else 0, rec_h.size), np.int64)
     per_tick = np.bincount(tick, weights=cnt).max() if tick.size else 0
     spikes_h = np.empty(prog.model.size + int(per_tick) + 1, np.int64)
-    while True:
+
+    def run(out_tick, out_h):
         counts[:] = 0
-        n_out, n_rec = _run(n_ticks, prog.model, prog.core_of_h, prog.params, prog.syn, prog.deliv, prog.core_key,
-                            prog.core_h0, prog.n_ring, h_in[o], tick[o], cnt[o], scale_raw, out_tick, out_h, counts,
-                            rec_h, rec_every, rec_offset, rec_v, spikes_h)
-        if n_out <= cap:
-            break
-        cap = n_out + 1
-        out_tick = np.empty(cap, np.int64)
-        out_h = np.empty(cap, np.int64)
-    ot, oh = out_tick[:n_out], out_h[:n_out]
-    spikes = {}
-    off_grid = 0
-    for name in g.populations:
-        if name == "input":
-            continue
-        pi = prog.names.index(name)
-        sel = prog.h_pop[oh] == pi
-        tt = ot[sel] - sch.stage[name]
-        on = tt % m == 0
-        off_grid += int((~on).sum())
-        spikes[name] = (tt // m, prog.h_neuron[oh[sel]])
+        return _run(n_ticks, prog.model, prog.core_of_h, prog.params, prog.syn, prog.deliv, prog.core_key,
+                    prog.core_h0, prog.n_ring, h_in[o], tick[o], cnt[o], scale_raw, out_tick, out_h, counts,
+                    rec_h, rec_every, rec_offset, rec_v, spikes_h)
+
+    ot, oh, (n_out, n_rec) = run_growing(run, cap)
+    spikes, off_grid = split_by_population(prog.names, sch.stage, m, ot, prog.h_pop[oh], prog.h_neuron[oh])
     links = {}
     # link traversals: packets of each core x its walk's links
     n_per_core = np.bincount(prog.core_of_h[oh], minlength=prog.core_h0.size - 1)

@@ -24,6 +24,7 @@ import numpy as np
 
 from ..mapping.expand import synapses
 from ..mapping.fit import _global_offsets, _types_of
+from ._spikes import run_growing, split_by_population
 from ..mapping.partition import fit_core_bases
 from ..targets.truenorth import MEMBRANE_LIMIT
 from .spinnaker import SimResult
@@ -197,31 +198,22 @@ def simulate(mapping, raster: np.ndarray, n_steps: int | None = None, prog=None)
     clipped = int((flat[k, i] > 1).sum())
     tick = m * k + sch.stage["input"]
     o = np.lexsort((i, tick))
-    cap = 1 << 20
-    out_tick = np.empty(cap, np.int64)
-    out_g = np.empty(cap, np.int64)
     counts = np.zeros(8, np.int64)
-    while True:
+    src = (prog["off"]["input"] + i[o]).astype(np.int64)
+
+    def run(out_tick, out_g):
         counts[:] = 0
-        n_out = _run(n_ticks, prog["par"], prog["weights"], prog["is_src"], prog["ax_type"], prog["xb"],
-                     prog["targets"], prog["n_axons"], (prog["off"]["input"] + i[o]).astype(np.int64),
-                     tick[o].astype(np.int64), out_tick, out_g, counts)
-        if n_out <= cap:
-            break
-        cap = n_out + 1
-        out_tick = np.empty(cap, np.int64)
-        out_g = np.empty(cap, np.int64)
-    ot, og = out_tick[:n_out], out_g[:n_out]
-    spikes = {}
-    off_grid = 0
-    for name in g.populations:
-        if name == "input":
-            continue
-        o0 = prog["off"][name]
-        sel = (og >= o0) & (og < o0 + g.populations[name].size)
-        tt = ot[sel] - sch.stage[name]
-        off_grid += int((tt % m != 0).sum())
-        spikes[name] = (tt // m, og[sel] - o0)
+        return _run(n_ticks, prog["par"], prog["weights"], prog["is_src"], prog["ax_type"], prog["xb"],
+                    prog["targets"], prog["n_axons"], src, tick[o].astype(np.int64), out_tick, out_g, counts)
+
+    ot, og, n_out = run_growing(run, 1 << 20)
+    names = list(g.populations)
+    start = np.array([prog["off"][n] for n in names], np.int64)
+    size = np.array([g.populations[n].size for n in names], np.int64)
+    pop = np.full(og.size, -1, np.int64)              # -1: a neuron of no population (e.g. a splitter)
+    for pi in range(len(names)):
+        pop[(og >= start[pi]) & (og < start[pi] + size[pi])] = pi
+    spikes, off_grid = split_by_population(names, sch.stage, m, ot, pop, og - start[np.maximum(pop, 0)])
     links = {}
     for (a, b), rr in mapping.routing.link_load.items():
         links[(a, b)] = rr
