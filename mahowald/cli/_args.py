@@ -40,6 +40,23 @@ def seconds_to_us(s: float | None) -> int | None:
     return None if s is None else int(round(s * 1e6))
 
 
+def key_values(items, flag: str) -> dict:
+    """``KEY=VALUE`` arguments of a repeated flag (``--param``, ``--env-arg``, ...) as a dict; each VALUE is
+    read as JSON when it parses (``3``, ``0.5``, ``true``, ``[1, 2]``), else kept as a string."""
+    import json
+    from . import CLIError
+    out = {}
+    for it in items or ():
+        if "=" not in it:
+            raise CLIError(f"{flag} expects KEY=VALUE, got {it!r}")
+        k, v = it.split("=", 1)
+        try:
+            out[k] = json.loads(v)
+        except json.JSONDecodeError:
+            out[k] = v
+    return out
+
+
 def _format_names() -> str:
     from encoders.formats import READERS, _load_all
     _load_all()

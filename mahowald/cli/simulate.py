@@ -1,10 +1,9 @@
 """``snn simulate``: synthetic scenes -> events (+ ground truth beside them)."""
 from __future__ import annotations
 
-import json
 
 from . import CLIError
-from ._args import add_seed, positive_duration, seconds_to_us
+from ._args import add_seed, key_values, positive_duration, seconds_to_us
 
 
 def register(subparsers):
@@ -31,16 +30,7 @@ def register(subparsers):
 
 
 def _params(items):
-    out = {}
-    for it in items:
-        if "=" not in it:
-            raise CLIError(f"--param expects KEY=VALUE, got {it!r}")
-        k, v = it.split("=", 1)
-        try:
-            out[k] = json.loads(v)
-        except json.JSONDecodeError:
-            out[k] = v
-    return out
+    return key_values(items, "--param")
 
 
 def run(args):

@@ -18,7 +18,7 @@ import os
 import sys
 
 from . import CLIError
-from ._args import duration
+from ._args import duration, key_values
 
 
 def _positive_fps(text: str) -> float:
@@ -67,21 +67,8 @@ def register(sub):
         q.set_defaults(func=fn)
 
 
-def _kv(items, flag):
-    out = {}
-    for it in items:
-        if "=" not in it:
-            raise CLIError(f"{flag} expects KEY=VALUE, got {it!r}")
-        k, v = it.split("=", 1)
-        try:
-            out[k] = json.loads(v)
-        except json.JSONDecodeError:
-            out[k] = v
-    return out
-
-
 def _env_kwargs(args) -> dict:
-    kw = _kv(args.env_arg, "--env-arg")
+    kw = key_values(args.env_arg, "--env-arg")
     if args.latency is not None:
         kw["latency"] = args.latency
     return kw
@@ -118,7 +105,7 @@ def _evaluate(spec, controller, args, records=None, video=None):
     try:
         return evaluate(spec.name, controller, episodes=args.episodes, seed=args.seed,
                         env_kwargs=_env_kwargs(args),
-                        controller_options=_kv(args.controller_arg, "--controller-arg"),
+                        controller_options=key_values(args.controller_arg, "--controller-arg"),
                         progress=not args.no_progress and sys.stderr.isatty(), records=records, first_video=video,
                         fps=getattr(args, "fps", 50.0))
     except TypeError as e:
