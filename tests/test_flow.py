@@ -221,3 +221,48 @@ def test_metrics_by_hand():
     m = truth_mask(np.array([[10.0, 0.0], [0.5, 0.0], [np.nan, 0.0], [10.0, 0.0]]),
                    np.array([[10.0, 0.0], [0.5, 0.0], [0.0, 0.0], [0.5, 0.0]]))
     np.testing.assert_array_equal(m, [True, False, False, False])
+
+
+def test_keep_newest_is_a_stable_sort_by_age():
+    """The window's newer half (the plane fit's and the spiking read-out's selection) against numpy's stable
+    sort: the ``keep`` largest ``dts``, ties to the earlier points, returned in the window's order."""
+    from tasks.flow._planes import keep_newest
+    rng = np.random.default_rng(3)
+    for trial in range(300):
+        n = int(rng.integers(1, 49))
+        keep = int(rng.integers(1, 30))
+        ages = rng.integers(0, [5, 50, 100_000][trial % 3], n)          # many ties, few ties
+        dxs, dys = rng.integers(-3, 4, n).astype(float), rng.integers(-3, 4, n).astype(float)
+        dts = -ages.astype(float)
+        order = np.argsort(ages, kind="stable")[:keep]
+        want = np.sort(order)                                             # back to raster order
+        bx, by, bt = dxs.copy(), dys.copy(), dts.copy()
+        m = keep_newest(n, keep, bx, by, bt, ages.astype(np.int64).copy())
+        assert m == min(n, keep)
+        np.testing.assert_array_equal(bt[:m], dts[want])
+        np.testing.assert_array_equal(bx[:m], dxs[want])
+        np.testing.assert_array_equal(by[:m], dys[want])
+
+
+def test_ransac_pruning_keeps_the_best_draw():
+    """Abandoning draws that cannot reach ``min_inliers`` returns the same plane as the exhaustive search
+    whenever that plane is accepted, and leaves the generator where the exhaustive search does."""
+    from tasks.flow._planes import new_rng_state, ransac_through_origin
+    rng = np.random.default_rng(4)
+    accepted = 0
+    for trial in range(400):
+        n = int(rng.integers(2, 25))
+        dxs, dys = rng.integers(-3, 4, n).astype(float), rng.integers(-3, 4, n).astype(float)
+        dts = -(300.0 * dxs + 120.0 * dys) - 1500.0
+        bad = rng.random(n) < rng.random()                                # a random share of outliers
+        dts[bad] = -rng.uniform(0, 20_000, bad.sum())
+        min_in = int(rng.integers(1, n + 2))
+        r0, r1 = new_rng_state(trial), new_rng_state(trial)
+        full = ransac_through_origin(n, dxs, dys, dts, 8, 400.0, r0, 0)
+        pruned = ransac_through_origin(n, dxs, dys, dts, 8, 400.0, r1, min_in)
+        assert r0[0] == r1[0]
+        assert (full[0] >= min_in) == (pruned[0] >= min_in)
+        if full[0] >= min_in:
+            accepted += 1
+            assert full == pruned
+    assert accepted > 50

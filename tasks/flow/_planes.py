@@ -24,6 +24,17 @@ def gather(sae, pol, ex, ey, t, radius, max_age, dxs, dys, dts):
     relative times (<= 0) in ``dxs, dys, dts``."""
     h, w = sae.shape[1], sae.shape[2]
     n = 0
+    if radius <= ex < w - radius and radius <= ey < h - radius:    # interior: no bounds to check
+        for dy in range(-radius, radius + 1):
+            row = sae[pol, ey + dy]
+            for dx in range(-radius, radius + 1):
+                age = t - row[ex + dx]
+                if age <= max_age and (dx != 0 or dy != 0):
+                    dxs[n] = dx
+                    dys[n] = dy
+                    dts[n] = -float(age)
+                    n += 1
+        return n
     for dy in range(-radius, radius + 1):
         yy = ey + dy
         if yy < 0 or yy >= h:
@@ -42,47 +53,47 @@ def gather(sae, pol, ex, ey, t, radius, max_age, dxs, dys, dts):
 
 
 @numba.njit(cache=True, inline="always")
-def keep_newest(n, keep, dxs, dys, dts, scratch):
-    """Keep the ``keep`` newest (largest ``dts``) of the ``n`` points, compacted to the front in the
-    window's raster order; ties at the cut go to the earlier points in raster order. Returns the number
-    kept, min(n, keep). ``scratch``: float64 buffer of at least ``n``. O(n) on average (quickselect)."""
-    if n <= keep:
-        return n
-    for i in range(n):
-        scratch[i] = dts[i]
-    # quickselect: scratch[keep - 1] becomes the keep-th largest value
-    lo, hi, kth = 0, n - 1, keep - 1
-    while lo < hi:
-        pivot = scratch[(lo + hi) // 2]
-        i, j = lo, hi
-        while i <= j:
-            while scratch[i] > pivot:
-                i += 1
-            while scratch[j] < pivot:
-                j -= 1
-            if i <= j:
-                scratch[i], scratch[j] = scratch[j], scratch[i]
-                i += 1
-                j -= 1
-        if kth <= j:
-            hi = j
-        elif kth >= i:
-            lo = i
-        else:
-            break
-    cut = scratch[kth]
-    above = 0
-    for i in range(n):
-        if dts[i] > cut:
-            above += 1
-    ties = keep - above                   # points equal to the cut that still fit
+def count_at_most(key, n, c):
+    """How many of ``key[:n]`` are <= ``c`` (branch-free: the compiler vectorises it)."""
     m = 0
     for i in range(n):
-        v = dts[i]
-        if v > cut or (v == cut and ties > 0):
-            if v == cut:
+        m += key[i] <= c
+    return m
+
+
+@numba.njit(cache=True, inline="always")
+def keep_newest(n, keep, dxs, dys, dts, key):
+    """Keep the ``keep`` newest (largest ``dts``) of the ``n`` points, compacted to the front in the
+    window's raster order; ties at the cut go to the earlier points in raster order. Returns the number
+    kept, min(n, keep). ``key[:n]``: integers (int64) that order the points as ``-dts`` does (the age in
+    us for the plane fit, the band index for the spiking read-out), filled by the caller.
+
+    The cut (the ``keep``-th smallest key) is found by bisection on the key's value, each step one
+    branch-free count over the window - about 4x faster than the quickselect it replaced on a 7 x 7 window,
+    with the same points kept (``benchmarks/bench_flow.py --only speed``; ``tests/test_flow.py``)."""
+    if n <= keep:
+        return n
+    lo = key[0]
+    hi = key[0]
+    for i in range(1, n):
+        lo = min(lo, key[i])
+        hi = max(hi, key[i])
+    lo -= 1                               # count(<= lo) < keep <= count(<= hi) = n
+    while hi - lo > 1:
+        mid = lo + (hi - lo) // 2
+        if count_at_most(key, n, mid) >= keep:
+            hi = mid
+        else:
+            lo = mid
+    cut = hi                              # the keep-th smallest key
+    ties = keep - count_at_most(key, n, cut - 1)   # points at the cut that still fit
+    m = 0
+    for i in range(n):
+        kv = key[i]
+        if kv < cut or (kv == cut and ties > 0):
+            if kv == cut:
                 ties -= 1
-            dxs[m], dys[m], dts[m] = dxs[i], dys[i], v
+            dxs[m], dys[m], dts[m] = dxs[i], dys[i], dts[i]
             m += 1
     return m
 
@@ -100,10 +111,16 @@ def inlier_band(n, dts, mu, mu_rel):
 
 
 @numba.njit(cache=True, inline="always")
-def ransac_through_origin(n, dxs, dys, dts, iterations, mu_k, rng):
+def ransac_through_origin(n, dxs, dys, dts, iterations, mu_k, rng, min_inliers=0):
     """RANSAC over planes ``t = a x + b y`` through the event (the origin) and 2 of the ``n`` points drawn
     from ``rng`` (seeded xorshift); a point is an inlier within ``mu_k`` us. Returns ``(inliers, a, b)`` of
-    the best draw, the event counted; a draw every point agrees with ends the search. ``n >= 2``."""
+    the best draw, the event counted; a draw every point agrees with ends the search. ``n >= 2``.
+
+    ``min_inliers``: the caller rejects a best draw with fewer inliers, so a draw is abandoned as soon as
+    it can no longer reach ``max(best + 1, min_inliers)``: the same draws are taken (same generator state)
+    and the same best draw is returned whenever it has ``min_inliers`` or more (below that, the returned
+    count is only known to be under ``min_inliers``). Most events of a noisy recording fail, and their
+    draws stop early (``benchmarks/bench_flow.py --only speed``)."""
     best_in = 0
     ba = bb = 0.0
     for _ in range(iterations):
@@ -116,10 +133,13 @@ def ransac_through_origin(n, dxs, dys, dts, iterations, mu_k, rng):
             continue
         a = (dts[i] * dys[j] - dts[j] * dys[i]) / det
         b = (dxs[i] * dts[j] - dxs[j] * dts[i]) / det
+        need = max(best_in + 1, min_inliers)   # what this draw must reach to matter
         cnt = 1
         for m in range(n):
             if abs(dts[m] - a * dxs[m] - b * dys[m]) <= mu_k:
                 cnt += 1
+            elif cnt + (n - 1 - m) < need:       # even if every remaining point agreed
+                break
         if cnt > best_in:
             best_in, ba, bb = cnt, a, b
             if cnt > n:             # every point agrees: no better plane to find

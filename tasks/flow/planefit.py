@@ -118,7 +118,7 @@ def planefit_kernel(t, x, y, p, base, sae, grad, last_index, dies, rng, radius, 
     dys = np.empty(cap)
     dts = np.empty(cap)
     use = np.zeros(cap, np.bool_)
-    scratch = np.empty(cap)
+    key = np.empty(cap, np.int64)
     res = np.empty(3)
     h, w = sae.shape[1], sae.shape[2]
     n_flow = 0
@@ -128,11 +128,13 @@ def planefit_kernel(t, x, y, p, base, sae, grad, last_index, dies, rng, radius, 
         ey = np.int64(y[k])
         pol = 1 if p[k] > 0 else 0
         n = gather(sae, pol, ex, ey, te, radius, max_age, dxs, dys, dts)
-        n = keep_newest(n, keep, dxs, dys, dts, scratch)
+        for i in range(n):
+            key[i] = np.int64(-dts[i])             # the age (whole us)
+        n = keep_newest(n, keep, dxs, dys, dts, key)
         ok = False
         mu_k = inlier_band(n, dts, mu, mu_rel)
         if n >= 2 and n + 1 >= min_inliers:
-            best_in, ba, bb = ransac_through_origin(n, dxs, dys, dts, iterations, mu_k, rng)
+            best_in, ba, bb = ransac_through_origin(n, dxs, dys, dts, iterations, mu_k, rng, min_inliers)
             if best_in >= min_inliers:
                 mark_inliers_and_origin(n, dxs, dys, dts, ba, bb, mu_k, use)
                 lam, ga, gb = (velocity_prior(sae, grad, pol, ex, ey, te, ba, bb, max_age, reg_rate)

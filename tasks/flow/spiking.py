@@ -241,7 +241,7 @@ def spiking_flow_kernel(t, x, y, p, times, offs, table, centres, keep, iteration
     dxs = np.empty(nk + 1)
     dys = np.empty(nk + 1)
     dts = np.empty(nk + 1)
-    scratch = np.empty(nk + 1)
+    key = np.empty(nk + 1, np.int64)
     use = np.zeros(nk + 1, np.bool_)
     res = np.empty(3)
     n_flow = 0
@@ -279,13 +279,14 @@ def spiking_flow_kernel(t, x, y, p, times, offs, table, centres, keep, iteration
                 dxs[n] = offs[j, 0]
                 dys[n] = offs[j, 1]
                 dts[n] = -centres[b]
+                key[n] = b
                 n += 1
         # --- read-out: robust plane through the event on the band times
-        n = keep_newest(n, keep, dxs, dys, dts, scratch)
+        n = keep_newest(n, keep, dxs, dys, dts, key)
         ok = False
         mu_k = inlier_band(n, dts, mu, mu_rel)
         if n >= 2 and n + 1 >= min_units:
-            best_in, ba, bb = ransac_through_origin(n, dxs, dys, dts, iterations, mu_k, rng)
+            best_in, ba, bb = ransac_through_origin(n, dxs, dys, dts, iterations, mu_k, rng, min_units)
             if best_in >= min_units:
                 mark_inliers_and_origin(n, dxs, dys, dts, ba, bb, mu_k, use)
                 ok = fit_plane(n + 1, dxs, dys, dts, use, 0.0, 0.0, 0.0, res)
