@@ -6,7 +6,7 @@ Rows (``"kind"``):
   harness's measures (AEE px/s against the normal flow, angular error, outliers, density, lifetime,
   events/s) - the same numbers as ``snn flow-eval SCENE --json`` plus extras;
 - ``real``: the DAVIS240C recording against gyro flow (default parameters, and the slow-motion setting
-  ``mu_rel = 0.3`` for the plane fits and the spiking read-out), with the gyro model and how much of the
+  ``SLOW``: ``mu_rel = 0.3`` for the plane fits, ``mu_rel = 0.4, agree = 0.5`` for the spiking read-out), with the gyro model and how much of the
   image motion its rotation explains;
 - ``speed``: events/s of every method on the real recordings in ``../shared/data`` that are present (median
   of ``--repeats`` fresh runs after a JIT warm-up, one core: the kernels are serial; wall clock and the
@@ -44,7 +44,10 @@ DAVIS = "inivation/davis240c_translboxes_imu.aedat"
 REAL = ["ecd/excerpt_events.txt", "dvs128/walking.aedat", DAVIS, "prophesee/evt2_gen3.raw",
         "inivation/dvxplorer.aedat4"]
 BASELINES = ("planefit", "planefit7", "benosman", "lk")
-SLOW = {"mu_rel": 0.3}
+#: the slow-motion setting for the real recording: a wider relative inlier band; the spiking read-out's 2-px
+#: scale sees ages of up to 6 px there (240 ms at 25 px/s, beyond the last band), so it needs it wider still
+#: and a looser consensus
+SLOW = {"planefit": {"mu_rel": 0.3}, "planefit7": {"mu_rel": 0.3}, "snn": {"mu_rel": 0.4, "agree": 0.5}}
 
 
 def load():
@@ -83,7 +86,7 @@ def real_rows(args):
     import encoders
     rec = encoders.read(p)
     out = []
-    for setting, mp in (("default", {}), ("slow", {m: SLOW for m in ("planefit", "planefit7", "snn")})):
+    for setting, mp in (("default", {}), ("slow", SLOW)):
         info = {}
         rows = evaluate(rec, methods=tuple(METHODS), repeats=args.repeats, method_params=mp, info=info,
                         reference="full")
@@ -117,7 +120,7 @@ def speed_rows(args):
     return out
 
 
-def engine_row(n_max=2000):
+def engine_row(n_max=1000):
     from encoders import scenes
     from snn.engines import EventEngine
     from tasks.flow import SpikingFlowParams, build_network

@@ -49,9 +49,9 @@ def davis_pictures(out):
     fl = make_estimator("planefit", rec.width, rec.height, mu_rel=0.3).process(ev)
     write_png(out / "lifetime_davis.png", lifetime_figure(ev, apply_thinning(fl, ev["t"]), t, rec.width, rec.height,
                                                           title="DAVIS240C boxes, planefit N=5 (mu_rel 0.3)"))
-    fl = make_estimator("snn", rec.width, rec.height, mu_rel=0.3).process(ev)
+    fl = make_estimator("snn", rec.width, rec.height, mu_rel=0.4, agree=0.5).process(ev)
     write_png(out / "flow_davis_snn.png", flow_arrows(ev, fl, t, rec.width, rec.height, window_us=100_000, cell=8,
-                                                      arrow_s=0.5, title="DAVIS240C boxes, snn (mu_rel 0.3)"))
+                                                      arrow_s=0.5, title="DAVIS240C boxes, snn (mu_rel 0.4, agree 0.5)"))
 
 
 def main(argv=None):

@@ -101,9 +101,8 @@ def test_davis_gyro_truth_and_a_mirrored_x_axis(davis):
 def test_davis_flow_eval_rows(davis):
     # the slow pan (~40 ms per pixel) needs the wider relative inlier band (docs/flow.md: real data)
     info = {}
-    slow = {"mu_rel": 0.3}
     rows = evaluate(davis, methods=("planefit7", "snn", "lk"), repeats=1, info=info,
-                    method_params={"planefit7": slow, "snn": slow})
+                    method_params={"planefit7": {"mu_rel": 0.3}, "snn": {"mu_rel": 0.4, "agree": 0.5}})
     assert info["truth"] == "gyro" and info["rotation_bias_free"]["windows"] >= 3
     for r in rows:
         assert r["density_pct"] > 0.3 and np.isfinite(r["aee"]) and r["angular_error_deg"] < 75

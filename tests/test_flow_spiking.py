@@ -10,7 +10,7 @@ from encoders import scenes
 from encoders.events import make_events
 from snn.engines import EventEngine
 from tasks.flow import SpikingFlow, SpikingFlowParams, build_network, has_flow
-from tasks.flow.spiking import NO_BAND, band_table, neighbour_offsets
+from tasks.flow.spiking import NO_BAND, band_table, neighbour_offsets, window_offsets
 
 SMALL = SpikingFlowParams(n=5, thresholds_us=(3, 10, 40))
 
@@ -33,7 +33,7 @@ def _spike_us(spikes):
 
 
 def _spike_set(spikes, w, h, params):
-    k_n, s_n = params.n * params.n - 1, params.n_bands
+    k_n, s_n = len(params.offsets()), params.n_bands
     c, rem = np.divmod(spikes["index"], h * w)
     y, x = np.divmod(rem, w)
     return set(zip(_spike_us(spikes).tolist(), (c // (k_n * s_n)).tolist(), y.tolist(),
@@ -52,7 +52,7 @@ def _direct_bands(events, w, h, params):
     """The bands by the definition, from the event list alone: for each event and neighbour, the age of
     the neighbour's last event (same polarity) before the event's microsecond, and the band it falls in."""
     edges = params.band_edges_us()
-    offs = neighbour_offsets(params.n)
+    offs = params.offsets()
     out = np.full((len(events), len(offs)), NO_BAND, np.int8)
     t, x, y, p = (events[f].astype(np.int64) for f in ("t", "x", "y", "p"))
     for i in range(len(events)):
@@ -120,13 +120,17 @@ def test_plain_nir_round_trip_keeps_the_spikes(tmp_path):
 def test_network_layout():
     net = build_network(20, 15, SpikingFlowParams())
     shapes = net.shapes()
-    k, s = 48, 64
+    k, s = 88, 64                   # the 7 x 7 windows at 1 and 2 px spacing share 8 neighbours
     assert shapes["band"] == (2 * k * s, 15, 20) and shapes["latch"] == (2 * k * s, 15, 20)
     kinds = {type(n).__name__ for n in net.nodes.values()}
     assert kinds <= {"IF", "Conv2d", "Delay", "Input", "Output"}
-    # at least 8 directions x 3 speed bands
-    offs = neighbour_offsets(7)
-    assert len(np.unique(np.round(np.degrees(np.arctan2(offs[:, 1], offs[:, 0])), 6))) >= 8 and s >= 3
+    # at least 8 directions x 3 speed bands, at each scale
+    for spacing in (1, 2):
+        offs = neighbour_offsets(7, spacing)
+        assert len(np.unique(np.round(np.degrees(np.arctan2(offs[:, 1], offs[:, 0])), 6))) >= 8 and s >= 3
+    offs, member = window_offsets(7, (1, 2))
+    assert offs.shape == (88, 2) and member.sum(0).tolist() == [48, 48] and np.abs(offs).max() == 6
+    assert len(SpikingFlowParams(scales=(1,)).offsets()) == 48
 
 
 def test_read_out_recovers_a_moving_edge_and_survives_chunking():
@@ -158,3 +162,28 @@ def test_parameters():
         SpikingFlowParams(dt=1e-5)
     with pytest.raises(ValueError, match="at least 3"):
         SpikingFlowParams(thresholds_us=(10, 20))
+    assert q.scales == (1, 2) and q.reach == 6
+    for bad in ((), (2, 1), (0, 1)):
+        with pytest.raises(ValueError, match="scales"):
+            SpikingFlowParams(scales=bad)
+    with pytest.raises(ValueError, match="agree"):
+        SpikingFlowParams(agree=0)
+
+
+def test_two_scales_fix_the_smooth_plane():
+    """On a smooth translating texture the time surface of a 7 x 7 window is nearly flat (neighbouring
+    pixels cross their own reference levels almost together), so one scale overestimates the speed; the
+    consensus of the 1-px and 2-px windows keeps the estimates that both scales confirm."""
+    s = scenes.get("plane", motion="translation", speed=150.0, direction=30.0, duration=0.2, width=64, height=48)
+    ev = s.events().read().events
+    tr = s.truth.flow_per_event(ev)
+    valid = np.isfinite(tr["normal_flow"][:, 0])
+
+    def aee(out):
+        ok = has_flow(out) & valid
+        return np.hypot(out["vx"][ok] - tr["normal_flow"][ok, 0], out["vy"][ok] - tr["normal_flow"][ok, 1]).mean(), ok.sum()
+
+    one, n_one = aee(SpikingFlow(64, 48, scales=(1,)).process(ev))
+    two, n_two = aee(SpikingFlow(64, 48).process(ev))
+    assert n_two >= 30 and n_one > n_two
+    assert two < 0.75 * one and two < 0.5 * 150.0

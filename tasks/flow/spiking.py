@@ -22,18 +22,28 @@ of ``S`` time bands ``(D_s, D_{s+1}]`` - a time-difference encoder (TDE) tuned t
                    exactly when D_s < t - t_k <= D_{s+1}, t_k being k's last event before this time step.
                    These are the direction- and speed-selective units: ``N^2 - 1`` directions x ``S`` bands.
 
-The population read-out (in the kernel, per event) turns the band units that fired at an event into a flow vector: each
-active unit (k, s) says "the edge reached me about c_s = sqrt(D_s D_{s+1}) after it reached delta_k",
-i.e. a point (delta_k, -c_s) of the local time surface. Of the units, the newer half (smallest bands)
-is kept; a plane ``t = a x + b y + c`` through the event is chosen by RANSAC (seeded, as in ``planefit``)
-and refitted by least squares on the units within ``mu`` of it; fewer than ``min_units`` agreeing units:
-no flow. The region read-out then averages the time gradients ``(a, b)`` decoded in the 3 x 3 neighbourhood
-(same polarity) within ``pool_lifetimes`` lifetimes: ``v = g / |g|^2``, lifetime ``|g|``.
+The TDEs come at two scales (``scales``, default 1 and 2 px): the ``N x N`` window and the same window
+with 2 px between its points (``N = 7``: 48 neighbours each, 88 distinct, reaching 6 px; 16 directions).
+
+The population read-out (in the kernel, per event) turns the band units that fired at an event into a flow
+vector: each active unit (k, s) says "the edge reached me about c_s = sqrt(D_s D_{s+1}) after it reached
+delta_k", i.e. a point (delta_k, -c_s) of the local time surface. Per scale, of its units the newer half
+(smallest bands) is kept; a plane ``t = a x + b y + c`` through the event is chosen by RANSAC (seeded, as in
+``planefit``) and refitted by least squares on the units within ``mu`` of it; fewer than ``min_units``
+agreeing units: no flow. The event gets a flow only where every coarser scale's gradient lies within
+``agree`` times the finest one's of it (a multi-scale consensus); the finest scale's gradient is used.
+Why two scales: on a smooth (band-limited) texture each pixel fires when the intensity crosses its own
+reference levels, and over a region where the gradient is nearly uniform neighbouring pixels fire almost
+together whatever the motion - the 1-px time surface is too flat (the speed comes out ~1.3x too high, with a
+long tail), while on sharp edges both scales see the same plane. The region read-out then averages the time
+gradients decoded in the 3 x 3 neighbourhood (same polarity) within ``pool_lifetimes`` lifetimes:
+``v = g / |g|^2``, lifetime ``|g|``. ``scales=(1,)`` is the single-scale network.
 
 ``SpikingFlow`` is the network's event-driven evaluation as one numba kernel: per event it reads, for
 each neighbour, the time of its last relay spike before the event's step (which is all the latches hold:
-their counts answer "none within D_s") and finds its band by comparing with the thresholds, then decodes;
-no fan-out through the 2 x (N^2 - 1) x S latch synapses. The framework's generic ``EventEngine`` runs the
+their counts answer "none within D_s") and finds its band by comparing with the thresholds, then decodes
+(the coarser scales' own neighbours only once the finest scale has given a plane); no fan-out through the
+2 x K x S latch synapses. The framework's generic ``EventEngine`` runs the
 same network to the same band spikes (tested), so does the network after a plain NIR round trip.
 """
 from __future__ import annotations
@@ -60,7 +70,9 @@ def default_thresholds(first_us: int = 200, last_us: int = 100_000, bands: int =
 class SpikingFlowParams:
     """Parameters of the spiking flow network and its read-out (docs/flow.md shows what they do).
 
-    n: window side (odd): the TDEs look at the ``n^2 - 1`` neighbours. thresholds_us: ``D_1 < .. < D_S``,
+    n: window side (odd): the TDEs look at the ``n^2 - 1`` neighbours of each scale. scales: the windows'
+    spacings (px, increasing; the union of their neighbours is the network's). agree: the multi-scale
+    consensus, relative gradient difference. thresholds_us: ``D_1 < .. < D_S``,
     whole microseconds; band 0 is ``(0, D_1]``, band s ``(D_s, D_{s+1}]``; neighbours older than ``D_S``
     give nothing. dt: the network's time step (s; gate cancel / restore one step later). gate: the centre
     event's weight on the latches. Read-out: keep (the newest ``keep`` units; default ``n^2 // 2``), mu (us:
@@ -70,12 +82,14 @@ class SpikingFlowParams:
     """
 
     n: int = 7
+    scales: tuple = (1, 2)
+    agree: float = 0.3
     thresholds_us: tuple = field(default_factory=default_thresholds)
     dt: float = 1e-6
     gate: float = 1.0
     keep: int | None = None
     mu: float = 1000.0
-    mu_rel: float = 0.15
+    mu_rel: float = 0.2
     min_units: int | None = None
     iterations: int = 8
     pool_lifetimes: float = 2.0
@@ -87,6 +101,12 @@ class SpikingFlowParams:
         object.__setattr__(self, "thresholds_us", d)
         if self.n < 3 or self.n % 2 == 0:
             raise ValueError(f"window side n must be odd and >= 3, not {self.n}")
+        sc = tuple(int(v) for v in self.scales)
+        object.__setattr__(self, "scales", sc)
+        if not sc or any(v < 1 for v in sc) or any(b <= a for a, b in zip(sc, sc[1:])):
+            raise ValueError(f"scales: increasing whole pixel spacings >= 1, not {self.scales}")
+        if not self.agree > 0:
+            raise ValueError(f"agree must be > 0, not {self.agree}")
         if len(d) < 3 or d[0] < 1 or any(b <= a for a, b in zip(d, d[1:])):
             raise ValueError("thresholds_us: at least 3 increasing whole microseconds >= 1 (3 speed bands)")
         if abs(self.dt - 1e-6) > 1e-12:
@@ -101,6 +121,15 @@ class SpikingFlowParams:
     @property
     def n_bands(self) -> int:
         return len(self.thresholds_us)
+
+    @property
+    def reach(self) -> int:
+        """How far (px, along x or y) the farthest neighbour is: ``max(scales) * (n // 2)``."""
+        return self.scales[-1] * (self.n // 2)
+
+    def offsets(self) -> np.ndarray:
+        """The TDEs' neighbours (K, 2), raster order: the union of the scales' windows."""
+        return window_offsets(self.n, self.scales)[0]
 
     @property
     def keep_units(self) -> int:
@@ -122,10 +151,22 @@ class SpikingFlowParams:
         return c
 
 
-def neighbour_offsets(n: int) -> np.ndarray:
-    """(K, 2) int64 offsets (dx, dy) of the window's neighbours, raster order, centre excluded."""
+def neighbour_offsets(n: int, spacing: int = 1) -> np.ndarray:
+    """(K, 2) int64 offsets (dx, dy) of the window's neighbours, raster order, centre excluded: the
+    ``n x n`` grid with ``spacing`` px between its points."""
     r = n // 2
-    return np.array([(dx, dy) for dy in range(-r, r + 1) for dx in range(-r, r + 1) if dx or dy], np.int64)
+    return spacing * np.array([(dx, dy) for dy in range(-r, r + 1) for dx in range(-r, r + 1) if dx or dy],
+                              np.int64)
+
+
+def window_offsets(n: int, scales=(1,)):
+    """``(offsets (K, 2), member (K, len(scales)) bool)``: the union of the ``n x n`` windows of spacing
+    ``scales`` (raster order, each neighbour once) and which scale's window each neighbour is in."""
+    sets = [{tuple(v) for v in neighbour_offsets(n, d).tolist()} for d in scales]
+    union = sorted(set().union(*sets), key=lambda v: (v[1], v[0]))
+    offs = np.array(union, np.int64).reshape(-1, 2)
+    member = np.array([[tuple(v) in st for st in sets] for v in union], np.bool_).reshape(-1, len(scales))
+    return offs, member
 
 
 def band_units(n: int, n_bands: int):
@@ -138,9 +179,10 @@ def build_network(width: int, height: int, params: SpikingFlowParams = SpikingFl
     polarity), output the band units (2 (n^2 - 1) S, H, W): channel ``pol * K * S + k * S + s``."""
     import snn
 
-    offs = neighbour_offsets(params.n)
-    K, S, r = len(offs), params.n_bands, params.n // 2
-    side = params.n
+    offs = params.offsets()
+    K, S = len(offs), params.n_bands
+    r = params.reach
+    side = 2 * r + 1
     g = np.float32(params.gate)
     # per polarity: latch channel k * S + j counts neighbour k's spikes of the last D_{j+1} (j = 0..S-1);
     # band channel k * S + s is band s of neighbour k
@@ -222,15 +264,44 @@ def pooled_gradient(grad, grad_t, pol, ex, ey, te, horizon):
     return sa / cnt, sb / cnt
 
 
+@numba.njit(cache=True, inline="always")
+def decode_scale(bj, offs, idx, centres, keep, iterations, mu, mu_rel, min_units, rng, dxs, dys, dts, key, use, res):
+    """The read-out of one scale: the plane through the event fitted (RANSAC, then least squares on the
+    agreeing units) to the band times of the units that fired among the scale's neighbours ``idx``
+    (indices into ``offs``, raster order; ``bj``: each neighbour's band, NO_BAND where none fired). Writes
+    the gradient into ``res``; False where fewer than ``min_units`` agree."""
+    n = 0
+    for i in range(idx.shape[0]):
+        j = idx[i]
+        b = bj[j]
+        if b != NO_BAND:
+            dxs[n] = offs[j, 0]
+            dys[n] = offs[j, 1]
+            dts[n] = -centres[b]
+            key[n] = b
+            n += 1
+    n = keep_newest(n, keep, dxs, dys, dts, key)
+    mu_k = inlier_band(n, dts, mu, mu_rel)
+    if not (n >= 2 and n + 1 >= min_units):
+        return False
+    best_in, ba, bb = ransac_through_origin(n, dxs, dys, dts, iterations, mu_k, rng, min_units)
+    if best_in < min_units:
+        return False
+    mark_inliers_and_origin(n, dxs, dys, dts, ba, bb, mu_k, use)
+    return fit_plane(n + 1, dxs, dys, dts, use, 0.0, 0.0, 0.0, res)
+
+
 @numba.njit(cache=True)
-def spiking_flow_kernel(t, x, y, p, times, offs, table, centres, keep, iterations, mu, mu_rel, min_units,
-                        pool, min_gradient, grad, grad_t, rng, vx, vy, life, bands_out, record):
-    """One chunk: TDE bands of every event (into ``bands_out[k, :]`` when ``record``), then the read-out.
-    State (updated in place): ``times`` (2, H, W, 2) per pixel the last relay time and the one before;
-    ``grad`` (2, H, W, 2) the last decoded gradient per pixel (NaN: none) and ``grad_t`` its time; ``rng``.
-    Returns the number of flows."""
+def spiking_flow_kernel(t, x, y, p, times, offs, scale_idx, coarse_only, table, centres, keep, iterations, mu, mu_rel, min_units,
+                        agree, pool, min_gradient, grad, grad_t, rng, vx, vy, life, bands_out, record):
+    """One chunk: TDE bands of every event (into ``bands_out[k, :]`` when ``record``), then the read-out
+    (``decode_scale`` for every scale; with several, a flow only where each coarser scale's gradient is
+    within ``agree`` times the finest one's of it). State (updated in place): ``times`` (2, H, W, 2) per
+    pixel the last relay time and the one before; ``grad`` (2, H, W, 2) the last decoded gradient per
+    pixel (NaN: none) and ``grad_t`` its time; ``rng``. Returns the number of flows."""
     h, w = times.shape[1], times.shape[2]
     nk = offs.shape[0]
+    n_scales = scale_idx.shape[0]
     reach = 0
     flat_off = np.empty(nk, np.int64)          # neighbour offsets in the flat times array (interior pixels)
     for j in range(nk):
@@ -238,6 +309,7 @@ def spiking_flow_kernel(t, x, y, p, times, offs, table, centres, keep, iteration
         flat_off[j] = (offs[j, 1] * w + offs[j, 0]) * 2
     flat = times.reshape(-1)
     max_age = table.shape[0] - 1
+    bj = np.empty(nk, np.int8)
     dxs = np.empty(nk + 1)
     dys = np.empty(nk + 1)
     dts = np.empty(nk + 1)
@@ -253,12 +325,12 @@ def spiking_flow_kernel(t, x, y, p, times, offs, table, centres, keep, iteration
         if times[pol, ey, ex, 0] != te:       # the relay fires once per step
             times[pol, ey, ex, 1] = times[pol, ey, ex, 0]
             times[pol, ey, ex, 0] = te
-        n = 0
         interior = reach <= ex < w - reach and reach <= ey < h - reach
         base = ((pol * h + ey) * w + ex) * 2
-        for j in range(nk):
+        for i in range(nk if record else scale_idx.shape[1]):   # the finest scale's bands (all when recording)
+            j = i if record else scale_idx[0, i]
             b = NO_BAND
-            if interior:                      # no bounds to check: one flat load
+            if interior:                          # no bounds to check: one flat load
                 q = base + flat_off[j]
                 tq = flat[q]
                 if tq == te:
@@ -273,39 +345,56 @@ def spiking_flow_kernel(t, x, y, p, times, offs, table, centres, keep, iteration
             age = te - tq
             if age <= max_age:
                 b = table[age]
+            bj[j] = b
             if record:
                 bands_out[k, j] = b
-            if b != NO_BAND:
-                dxs[n] = offs[j, 0]
-                dys[n] = offs[j, 1]
-                dts[n] = -centres[b]
-                key[n] = b
-                n += 1
-        # --- read-out: robust plane through the event on the band times
-        n = keep_newest(n, keep, dxs, dys, dts, key)
-        ok = False
-        mu_k = inlier_band(n, dts, mu, mu_rel)
-        if n >= 2 and n + 1 >= min_units:
-            best_in, ba, bb = ransac_through_origin(n, dxs, dys, dts, iterations, mu_k, rng, min_units)
-            if best_in >= min_units:
-                mark_inliers_and_origin(n, dxs, dys, dts, ba, bb, mu_k, use)
-                ok = fit_plane(n + 1, dxs, dys, dts, use, 0.0, 0.0, 0.0, res)
+        # --- read-out: robust plane through the event on the band times, per scale
+        if not decode_scale(bj, offs, scale_idx[0], centres, keep, iterations, mu, mu_rel, min_units, rng, dxs, dys,
+                            dts, key, use, res):
+            continue
+        ga, gb = res[0], res[1]
+        g2 = ga * ga + gb * gb
+        if not (g2 >= min_gradient * min_gradient and math.isfinite(g2)):
+            continue                          # faster than max_speed (e.g. a burst of simultaneous events)
+        if not record:                        # the coarser scales' own neighbours, only now
+            for i in range(coarse_only.shape[0]):
+                j = coarse_only[i]
+                b = NO_BAND
+                if interior:                          # no bounds to check: one flat load
+                    q = base + flat_off[j]
+                    tq = flat[q]
+                    if tq == te:
+                        tq = flat[q + 1]
+                else:
+                    qx, qy = ex + offs[j, 0], ey + offs[j, 1]
+                    tq = NEVER
+                    if 0 <= qx < w and 0 <= qy < h:
+                        tq = times[pol, qy, qx, 0]
+                        if tq == te:
+                            tq = times[pol, qy, qx, 1]
+                age = te - tq
+                if age <= max_age:
+                    b = table[age]
+                bj[j] = b
+        ok = True
+        for s in range(1, n_scales):          # the coarser scales must agree with the finest
+            if not decode_scale(bj, offs, scale_idx[s], centres, keep, iterations, mu, mu_rel, min_units, rng, dxs,
+                                dys, dts, key, use, res) or \
+                    (res[0] - ga) ** 2 + (res[1] - gb) ** 2 > agree * agree * (ga * ga + gb * gb):
+                ok = False
+                break
         if not ok:
             continue
-        a, b = res[0], res[1]
-        g2 = a * a + b * b
-        if not (g2 >= min_gradient * min_gradient and math.isfinite(g2)):
-            continue
-        grad[pol, ey, ex, 0] = a
-        grad[pol, ey, ex, 1] = b
+        grad[pol, ey, ex, 0] = ga
+        grad[pol, ey, ex, 1] = gb
         grad_t[pol, ey, ex] = te
         if pool > 0.0:                      # the region read-out
-            a, b = pooled_gradient(grad, grad_t, pol, ex, ey, te, pool * math.sqrt(g2))
-            g2 = a * a + b * b
+            ga, gb = pooled_gradient(grad, grad_t, pol, ex, ey, te, pool * math.sqrt(g2))
+            g2 = ga * ga + gb * gb
             if not g2 > 0.0:
                 continue
-        vx[k] = a / g2 * 1e6
-        vy[k] = b / g2 * 1e6
+        vx[k] = ga / g2 * 1e6
+        vy[k] = gb / g2 * 1e6
         life[k] = math.sqrt(g2) * 1e-6
         n_flow += 1
     return n_flow
@@ -324,7 +413,9 @@ class SpikingFlow(FlowEstimator):
         base = params or SpikingFlowParams()
         self.params = SpikingFlowParams(**{**base.as_dict(), **overrides})
         q = self.params
-        self.offsets = neighbour_offsets(q.n)
+        self.offsets, member = window_offsets(q.n, q.scales)
+        self.scale_idx = np.stack([np.flatnonzero(m) for m in member.T]).astype(np.int64)   # (scales, n^2 - 1)
+        self.coarse_only = np.flatnonzero(~member[:, 0]).astype(np.int64)
         self.edges = q.band_edges_us()
         self.centres = q.band_centres_us()
         self.table = band_table(self.edges)
@@ -346,9 +437,9 @@ class SpikingFlow(FlowEstimator):
     def _run(self, t, x, y, p, base, out):
         q = self.params
         rec = self._record if self._record is not None else np.empty((0, len(self.offsets)), np.int8)
-        return spiking_flow_kernel(t, x, y, p, self.times, self.offsets, self.table, self.centres,
+        return spiking_flow_kernel(t, x, y, p, self.times, self.offsets, self.scale_idx, self.coarse_only, self.table, self.centres,
                                    q.keep_units, q.iterations, float(q.mu), float(q.mu_rel), q.min_agree,
-                                   float(q.pool_lifetimes),
+                                   float(q.agree), float(q.pool_lifetimes),
                                    1e6 / q.max_speed, self.grad, self.grad_t, self.rng, out["vx"], out["vy"],
                                    out["lifetime"], rec, self._record is not None)
 
