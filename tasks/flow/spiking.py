@@ -265,21 +265,11 @@ def pooled_gradient(grad, grad_t, pol, ex, ey, te, horizon):
 
 
 @numba.njit(cache=True, inline="always")
-def decode_scale(bj, offs, idx, centres, keep, iterations, mu, mu_rel, min_units, rng, dxs, dys, dts, key, use, res):
-    """The read-out of one scale: the plane through the event fitted (RANSAC, then least squares on the
-    agreeing units) to the band times of the units that fired among the scale's neighbours ``idx``
-    (indices into ``offs``, raster order; ``bj``: each neighbour's band, NO_BAND where none fired). Writes
-    the gradient into ``res``; False where fewer than ``min_units`` agree."""
-    n = 0
-    for i in range(idx.shape[0]):
-        j = idx[i]
-        b = bj[j]
-        if b != NO_BAND:
-            dxs[n] = offs[j, 0]
-            dys[n] = offs[j, 1]
-            dts[n] = -centres[b]
-            key[n] = b
-            n += 1
+def fit_units(n, keep, iterations, mu, mu_rel, min_units, rng, dxs, dys, dts, key, use, res):
+    """The read-out of one scale from its ``n`` active units (offsets ``dxs, dys``, band times ``dts``, band
+    indices ``key``): the plane through the event fitted by RANSAC on the newer half of the units, then least
+    squares on the agreeing ones. Writes the gradient into ``res``; False where fewer than ``min_units``
+    agree."""
     n = keep_newest(n, keep, dxs, dys, dts, key)
     mu_k = inlier_band(n, dts, mu, mu_rel)
     if not (n >= 2 and n + 1 >= min_units):
@@ -291,11 +281,28 @@ def decode_scale(bj, offs, idx, centres, keep, iterations, mu, mu_rel, min_units
     return fit_plane(n + 1, dxs, dys, dts, use, 0.0, 0.0, 0.0, res)
 
 
+@numba.njit(cache=True, inline="always")
+def scale_units(bj, offs, idx, centres, dxs, dys, dts, key):
+    """The active units among a scale's neighbours ``idx`` (indices into ``offs``, raster order; ``bj``: each
+    neighbour's band, NO_BAND where none fired) as points for ``fit_units``; returns their number."""
+    n = 0
+    for i in range(idx.shape[0]):
+        j = idx[i]
+        b = bj[j]
+        if b != NO_BAND:
+            dxs[n] = offs[j, 0]
+            dys[n] = offs[j, 1]
+            dts[n] = -centres[b]
+            key[n] = b
+            n += 1
+    return n
+
+
 @numba.njit(cache=True)
 def spiking_flow_kernel(t, x, y, p, times, offs, scale_idx, coarse_only, table, centres, keep, iterations, mu, mu_rel, min_units,
                         agree, pool, min_gradient, grad, grad_t, rng, vx, vy, life, bands_out, record):
     """One chunk: TDE bands of every event (into ``bands_out[k, :]`` when ``record``), then the read-out
-    (``decode_scale`` for every scale; with several, a flow only where each coarser scale's gradient is
+    (``fit_units`` for every scale; with several, a flow only where each coarser scale's gradient is
     within ``agree`` times the finest one's of it). State (updated in place): ``times`` (2, H, W, 2) per
     pixel the last relay time and the one before; ``grad`` (2, H, W, 2) the last decoded gradient per
     pixel (NaN: none) and ``grad_t`` its time; ``rng``. Returns the number of flows."""
@@ -310,6 +317,9 @@ def spiking_flow_kernel(t, x, y, p, times, offs, scale_idx, coarse_only, table, 
     flat = times.reshape(-1)
     max_age = table.shape[0] - 1
     bj = np.empty(nk, np.int8)
+    in_finest = np.zeros(nk, np.bool_)
+    for i in range(scale_idx.shape[1]):
+        in_finest[scale_idx[0, i]] = True
     dxs = np.empty(nk + 1)
     dys = np.empty(nk + 1)
     dts = np.empty(nk + 1)
@@ -327,6 +337,7 @@ def spiking_flow_kernel(t, x, y, p, times, offs, scale_idx, coarse_only, table, 
             times[pol, ey, ex, 0] = te
         interior = reach <= ex < w - reach and reach <= ey < h - reach
         base = ((pol * h + ey) * w + ex) * 2
+        n = 0
         for i in range(nk if record else scale_idx.shape[1]):   # the finest scale's bands (all when recording)
             j = i if record else scale_idx[0, i]
             b = NO_BAND
@@ -348,9 +359,14 @@ def spiking_flow_kernel(t, x, y, p, times, offs, scale_idx, coarse_only, table, 
             bj[j] = b
             if record:
                 bands_out[k, j] = b
+            if b != NO_BAND and (not record or in_finest[j]):
+                dxs[n] = offs[j, 0]
+                dys[n] = offs[j, 1]
+                dts[n] = -centres[b]
+                key[n] = b
+                n += 1
         # --- read-out: robust plane through the event on the band times, per scale
-        if not decode_scale(bj, offs, scale_idx[0], centres, keep, iterations, mu, mu_rel, min_units, rng, dxs, dys,
-                            dts, key, use, res):
+        if not fit_units(n, keep, iterations, mu, mu_rel, min_units, rng, dxs, dys, dts, key, use, res):
             continue
         ga, gb = res[0], res[1]
         g2 = ga * ga + gb * gb
@@ -378,8 +394,8 @@ def spiking_flow_kernel(t, x, y, p, times, offs, scale_idx, coarse_only, table, 
                 bj[j] = b
         ok = True
         for s in range(1, n_scales):          # the coarser scales must agree with the finest
-            if not decode_scale(bj, offs, scale_idx[s], centres, keep, iterations, mu, mu_rel, min_units, rng, dxs,
-                                dys, dts, key, use, res) or \
+            n = scale_units(bj, offs, scale_idx[s], centres, dxs, dys, dts, key)
+            if not fit_units(n, keep, iterations, mu, mu_rel, min_units, rng, dxs, dys, dts, key, use, res) or \
                     (res[0] - ga) ** 2 + (res[1] - gb) ** 2 > agree * agree * (ga * ga + gb * gb):
                 ok = False
                 break
