@@ -10,7 +10,8 @@ from gymnasium.utils.env_checker import check_env
 from scipy.integrate import solve_ivp
 from scipy.optimize import minimize_scalar
 
-from tasks.ball.quadrotor import DODGES, QuadParams, QuadState, advance, dodge_command, thrust_command
+from tasks.ball.quadrotor import (DODGES, QuadParams, QuadState, advance, advance_into, dodge_command,
+                                  thrust_command)
 from tasks.ball.rig import StereoRig
 from tasks.ball.throws import ThrowParams, closest_approach, sample_throws
 from tasks.ball.usb import UsbLink, UsbParams
@@ -77,6 +78,10 @@ def test_quadrotor_closed_form_matches_ode_integration():
     sol = solve_ivp(f, (0, 0.05), np.concatenate([s.q, s.w, s.T]), rtol=1e-11, atol=1e-12)
     got = advance(p, s, cmd, 0.05)
     assert np.allclose(np.concatenate([got.q, got.w, got.T]), sol.y[:, -1], atol=1e-8)
+    # the env's one-call twin gives the same floats (so its episodes are those of the closed forms)
+    out = [np.empty(3) for _ in range(3)]
+    advance_into(s.q, s.w, s.T, cmd, p.gravity, p.tau, 0.05, *out)
+    assert all(np.array_equal(a, b) for a, b in zip(out, (got.q, got.w, got.T)))
 
 
 def test_thrust_limits_and_hover():
@@ -272,6 +277,11 @@ def test_bad_arguments_are_one_line_errors():
         env.step(np.zeros(2))
     with pytest.raises(ValueError, match="finite"):
         env.step(np.array([np.nan, 0, 0]))
+    with pytest.raises(ValueError, match="finite"):
+        env.step([0.0, np.inf, 0.0])
+    # out-of-range commands are clipped to the action space, as gymnasium's Box envs do
+    assert np.array_equal(env._accel([100.0, -70.0, 3.0]), [60.0, -60.0, 3.0])
+    assert np.array_equal(env._accel(np.full((1, 3), 1.5)), [1.5, 1.5, 1.5])
     denv = BallDodgeEnv(action_type="discrete")
     denv.reset(seed=0)
     with pytest.raises(ValueError, match="not in"):

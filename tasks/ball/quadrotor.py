@@ -141,6 +141,23 @@ def relative_positions(ts, t_release, p0, v0, gravity, q, w, T, cmd, tau, t_star
             out[i, k] = ball - quad
 
 
+@numba.njit(cache=True)
+def advance_into(q, w, T, cmd, gravity, tau, h, out_q, out_w, out_T):
+    """``advance`` on plain arrays, written into ``out_*`` (which may be the inputs): the same closed forms
+    in the same order of operations (so the same floats), one call instead of a dozen small numpy
+    operations (the env's per-step cost; ``benchmarks/bench_ball.py``)."""
+    e = math.exp(-h / tau)
+    for k in range(3):
+        g = gravity if k == 1 else 0.0
+        dT = T[k] - cmd[k]
+        acc = cmd[k] + g
+        qk = q[k] + w[k] * h + 0.5 * acc * h * h + dT * tau * (h - tau * (1 - e))
+        wk = w[k] + acc * h + dT * tau * (1 - e)
+        out_T[k] = cmd[k] + dT * e
+        out_q[k] = qk
+        out_w[k] = wk
+
+
 def dodge_command(params: QuadParams, s: QuadState, dodge: int) -> np.ndarray:
     """Net-acceleration command of the discrete action ``dodge`` (index into ``DODGES``): a saturated,
     critically damped PD towards the hover point (0) or ``dodge_distance`` along the dodge's direction."""
@@ -152,4 +169,4 @@ def dodge_command(params: QuadParams, s: QuadState, dodge: int) -> np.ndarray:
 
 
 __all__ = ["QuadParams", "QuadState", "DODGES", "DODGE_NAMES", "thrust_command", "advance", "positions",
-           "dodge_command", "relative_positions"]
+           "dodge_command", "relative_positions", "advance_into"]

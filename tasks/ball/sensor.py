@@ -130,6 +130,17 @@ class StereoDVS:
         """Pixel latency (s), the sensor preset's unless overridden."""
         return float(self.sensor.latency_us) * 1e-6
 
+    def _samples(self, ends) -> int:
+        """Sub-samples of a step from the images at its ends (nested lists (2 cams, 2, 3) of u, v, r): the
+        ball's outline moves at most ``max_px_per_sample`` between two of them; the most while the ball
+        enters or leaves the front of a camera (NaN r), one when it is in front of neither. Plain floats:
+        a dozen numpy calls on (2, 2, 3) arrays cost more than the rest of the step's bookkeeping."""
+        finite = [math.isfinite(e[0][2]) and math.isfinite(e[1][2]) for e in ends]
+        if not all(finite):
+            return self.max_samples if any(math.isfinite(r) for e in ends for r in (e[0][2], e[1][2])) else 1
+        travel = max(math.hypot(e[1][0] - e[0][0], e[1][1] - e[0][1]) + abs(e[1][2] - e[0][2]) for e in ends)
+        return int(min(self.max_samples, max(1, math.ceil(travel / self.max_px_per_sample - 1e-9))))
+
     # -- images ----------------------------------------------------------------------------------------
     def _draw(self, cam: int, u: float, v: float, r: float):
         """The camera's image with the ball at (u, v), radius r (NaN: not in front), and the changed rects."""
@@ -169,13 +180,7 @@ class StereoDVS:
         if moving:
             ends = rig.ball_images(ball_body(np.array([t0, t1]) * 1e-6), R)          # (2 cams, 2, 3)
             # sub-samples: the ball's outline moves at most max_px_per_sample between two of them
-            r_ok = np.isfinite(ends[:, :, 2])
-            if r_ok.all():
-                d = ends[:, 1] - ends[:, 0]
-                travel = float((np.hypot(d[:, 0], d[:, 1]) + np.abs(d[:, 2])).max())
-                n = int(min(self.max_samples, max(1, math.ceil(travel / self.max_px_per_sample - 1e-9))))
-            else:
-                n = self.max_samples if r_ok.any() else 1   # entering or leaving the front of a camera
+            n = self._samples(ends.tolist())
             if n == 1:
                 ts, imgs = (float(t1),), ends[:, 1:]
             else:

@@ -50,6 +50,8 @@ Seeding: ``reset(seed=s)`` draws the throw first and then the two pixel arrays' 
 """
 from __future__ import annotations
 
+import math
+
 import gymnasium
 import numpy as np
 from gymnasium import spaces
@@ -57,7 +59,7 @@ from gymnasium import spaces
 from encoders.events import EVENT_DTYPE, concat_events
 from encoders.representations import count_frame, render_events
 
-from ..ball.quadrotor import (DODGES, QuadParams, QuadState, advance, dodge_command, relative_positions,
+from ..ball.quadrotor import (DODGES, QuadParams, QuadState, advance_into, dodge_command, relative_positions,
                               thrust_command)
 from ..ball.rig import CAMERAS, StereoRig
 from ..ball.sensor import StereoDVS
@@ -141,6 +143,7 @@ class BallDodgeEnv(gymnasium.Env):
         if action_type == "accel":
             m = np.float32(self.quad.max_command)
             self.action_space = spaces.Box(-m, m, shape=(3,), dtype=np.float32)
+            self._max_cmd = float(m)
         else:
             self.action_space = spaces.Discrete(len(DODGES))
         self.throw: Throw | None = None
@@ -196,7 +199,7 @@ class BallDodgeEnv(gymnasium.Env):
             raise RuntimeError("BallDodge-v0: call reset() before step()")
         s0 = self.state
         if self.action_type == "accel":
-            accel = check_action(self.action_space, action, "BallDodge-v0").astype(np.float64)
+            accel = self._accel(action)
         else:
             a = np.asarray(action)
             if a.size != 1 or a.dtype.kind not in "iu" or not 0 <= int(a.reshape(())) < self.action_space.n:
@@ -222,7 +225,8 @@ class BallDodgeEnv(gymnasium.Env):
         self._min_dist = min(self._min_dist, float(dist))
         if dist < th.r_hit:
             self._hit = True
-        self.state = advance(self.quad, s0, cmd, h)
+        self.state = QuadState(np.empty(3), np.empty(3), np.empty(3))
+        advance_into(s0.q, s0.w, s0.T, cmd, g, tau, h, self.state.q, self.state.w, self.state.T)
 
         moving = t1 * 1e-6 > th.t_release or np.any(s0.w != 0) or np.any(self.state.w != 0)
         got = self.dvs.advance(t1, ball_body, moving=bool(moving), label_after=th.t_release)
@@ -236,8 +240,8 @@ class BallDodgeEnv(gymnasium.Env):
         self._steps += 1
         obs, dropped = self._observation(got)
         self._dropped += dropped
-        rel_now = th.position(t1 * 1e-6) - self.state.q
-        self._passed = bool(rel_now[2] < -th.r_hit)
+        s_flight = max(t1 * 1e-6 - th.t_release, 0.0)            # the ball's z (it is not accelerated in z)
+        self._passed = bool(p0[2] + v0[2] * s_flight - self.state.q[2] < -th.r_hit)
         terminated = self._hit or self._passed
         truncated = (not terminated) and self._t_us >= self.max_seconds * 1e6
         reward = -1.0 if self._hit else (1.0 if self._passed else 0.0)
@@ -248,6 +252,17 @@ class BallDodgeEnv(gymnasium.Env):
         if self.render_mode is not None:
             self._keep_for_render([g[0] for g in got])
         return obs, reward, bool(terminated), bool(truncated), info
+
+    def _accel(self, action) -> np.ndarray:
+        """The acceleration action as float64 (3,), clipped to the action space: ``check_action``'s rules,
+        with a fast path for a finite (3,) array (the per-step cost; ``benchmarks/bench_ball.py``)."""
+        a = np.asarray(action, dtype=np.float32)
+        if a.shape == (3,):
+            x, y, z = a.tolist()
+            if math.isfinite(x) and math.isfinite(y) and math.isfinite(z):
+                m = self._max_cmd
+                return np.array([min(max(x, -m), m), min(max(y, -m), m), min(max(z, -m), m)])
+        return check_action(self.action_space, a, "BallDodge-v0").astype(np.float64)
 
     def _hit_offsets(self, h: float) -> np.ndarray:
         if getattr(self, "_hs_for", None) != h:
