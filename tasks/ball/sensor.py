@@ -186,11 +186,12 @@ class StereoDVS:
             else:
                 ts = t0 + (t1 - t0) * np.arange(1, n + 1) / n
                 imgs = rig.ball_images(ball_body(ts * 1e-6), R)
-            for cam in range(ncam):
-                px, im = self.pixels[cam], imgs[cam]
+            ts = [float(t) for t in ts]
+            for cam, im in enumerate(imgs.tolist()):
+                px = self.pixels[cam]
                 for k in range(n):
-                    img, rects = self._draw(cam, float(im[k, 0]), float(im[k, 1]), float(im[k, 2]))
-                    px.step(float(ts[k]), img, rects)
+                    img, rects = self._draw(cam, im[k][0], im[k][1], im[k][2])
+                    px.step(ts[k], img, rects)
             self.samples += n
         else:
             ends = None
