@@ -7,11 +7,13 @@ task runner's episode, as ``snn task run`` plays it):
 one JSON line per controller with the issue's five figures (``summary_json``), the details (counts,
 accuracy, forced decisions, 90th percentile of the decision time, hits per throw-speed bin) and its CPU
 figures; then one line for the environment alone (hovering, no controller): simulated seconds per CPU
-second of one core (``time.process_time``, the stereo DVS simulation, USB model and physics included),
-with the event rate. Targets (issue 16): snn recall >= 90 % with precision >= 90 %, median decision
+second of one core (``time.process_time``, the stereo DVS simulation, USB model and physics included)
+and its inverse, CPU seconds per simulated second, with the event rate (``--only env``: that line alone;
+``--env-throws 0``: without it). Targets (issue 16): snn recall >= 90 % with precision >= 90 %, median decision
 <= 15 ms, dodge success >= 90 % of would-be hits; environment >= 2x real time on one core.
 ``--out DIR`` also writes the two plots with both controllers overlaid, and ``episodes.json``.
-Run: ``python benchmarks/bench_ball.py [--throws 200] [--seed 0] [--only snn,ekf] [--out DIR]``.
+Run: ``python benchmarks/bench_ball.py [--throws 200] [--seed 0] [--only snn,ekf,env] [--env-throws 40]
+[--out DIR]``.
 """
 from __future__ import annotations
 
@@ -53,7 +55,8 @@ def env_speed(seeds, env):
         cpu += time.process_time() - c0
         sim += env.t
     return {"case": "env", "throws": len(seeds), "sim_s": round(sim, 3), "cpu_s": round(cpu, 3),
-            "sim_speed_x_realtime": round(sim / cpu, 3), "events_per_sim_s": round(events / sim)}
+            "sim_speed_x_realtime": round(sim / cpu, 3), "cpu_s_per_sim_s": round(cpu / sim, 3),
+            "events_per_sim_s": round(events / sim)}
 
 
 def main(argv=None):
@@ -67,7 +70,7 @@ def main(argv=None):
     seeds = list(range(args.seed, args.seed + args.throws))
     env = BallDodgeEnv()
     series = {}
-    for name in args.only.split(","):
+    for name in [n for n in args.only.split(",") if n and n != "env"]:
         ctl = make_controller(name)
         run_episode(env, ctl, seeds[0])                        # JIT warm-up (numba caches)
         w0, c0 = time.perf_counter(), time.process_time()
@@ -81,7 +84,9 @@ def main(argv=None):
                 "wall_s": round(wall, 2), "controller_cpu_pct_of_one_core": round(100 * (cpu - sum(
                     r["env_cpu_s"] for r in recs)) / d["sim_s"], 1), "loadavg": os.getloadavg()[0]}
         print(json.dumps(line), flush=True)
-    print(json.dumps({**env_speed(seeds[:args.env_throws], env), "loadavg": os.getloadavg()[0]}), flush=True)
+    if args.env_throws > 0:
+        env_speed(seeds[:1], env)                              # JIT warm-up (numba caches)
+        print(json.dumps({**env_speed(seeds[:args.env_throws], env), "loadavg": os.getloadavg()[0]}), flush=True)
     if args.out:
         plots_compare(series, args.out)
         write_json(os.path.join(args.out, "episodes.json"), {k: v for k, v in series.items()})
