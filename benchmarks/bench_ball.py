@@ -79,7 +79,7 @@ def main(argv=None):
         series[name] = recs
         d = details(recs)
         line = {"case": name, **summary_json(recs), **clean({k: d[k] for k in ("would_hit", "predicted_hit",
-                "accuracy_pct", "no_decision", "forced", "false_alarm_hits", "decision_ms_p90")}),
+                "accuracy_pct", "no_decision", "forced", "redirected", "false_alarm_hits", "decision_ms_p90")}),
                 "by_speed": by_speed(recs), "sim_s": round(d["sim_s"], 3), "cpu_s": round(cpu, 2),
                 "wall_s": round(wall, 2), "controller_cpu_pct_of_one_core": round(100 * (cpu - sum(
                     r["env_cpu_s"] for r in recs)) / d["sim_s"], 1), "loadavg": os.getloadavg()[0]}

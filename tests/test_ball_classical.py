@@ -157,3 +157,60 @@ def test_a_miss_stands_until_a_hit_and_a_hit_is_final():
     for k in range(2):
         fixed.observe(none, none, np.zeros(6), k * 1e-3)
     assert fixed.decision["label"] == "miss" and not fixed.decision["revised"]
+
+
+def _track_at(rig, p, cam, t_us, radius=0.11):
+    u, v, r = rig.ball_image(np.asarray(p, float), radius, cam)
+    return Track(float(t_us), float(t_us), float(u), float(v), float(r), 30.0, 8, True)
+
+
+def test_a_filter_started_from_a_wrong_pair_restarts_and_a_locked_one_is_kept():
+    """Dodger._fuse: restart_after measurements gated out in a row, more than the filter ever accepted,
+    drop it (it starts again from the next stereo pair); a filter that had locked on is kept."""
+    env = BallDodgeEnv(noise=False)
+    env.reset(seed=0)
+    rig = env.rig
+    ball = np.array([0.3, -0.2, 4.0])
+    for locked, expect in ((0, 1), (12, 0)):
+        ctl = EKFDodger(env, ekf={"restart_after": 5})
+        ekf = ctl.ekf
+        start = ball if locked else ball + [0.0, 0.0, -1.5]          # a wrong pair: 1.5 m too near
+        ekf.init_from_stereo(0.0, _track_at(rig, start, 0, 0), _track_at(rig, start, 1, 0), np.zeros(3))
+        ekf.x[3:] = 0.0
+        t = 0
+        for _ in range(locked):                 # the ball at rest where the filter thinks it is: accepted
+            t += 500
+            ctl._fuse([(t, 0, _track_at(rig, ball, 0, t)), (t, 1, _track_at(rig, ball, 1, t))], np.zeros(3))
+        assert ekf.updates == 2 * locked and ekf.rejected_run == 0
+        far = ball + [0.8, 0.5, 0.0]             # then measurements the filter gates out
+        for _ in range(3):
+            t += 500
+            ctl._fuse([(t, 0, _track_at(rig, far, 0, t)), (t, 1, _track_at(rig, far, 1, t))], np.zeros(3))
+        assert ctl.restarts == expect
+        assert (ctl.ekf is not ekf) == bool(expect) and ctl.ekf.initialised != bool(expect)
+
+
+def test_the_dodge_turns_to_the_better_side_within_the_redirect_window():
+    env = BallDodgeEnv(noise=False)
+    env.reset(seed=0)
+    none = np.empty(0, env.observation_space["left"]["events"].dtype)
+    ctl = EKFDodger(env, ekf={"redirect_window": 0.01})
+    ekf = ctl.ekf
+    rig = env.rig
+    ekf.init_from_stereo(0.0, _track_at(rig, [-0.05, 0.0, 3.0], 0, 0), _track_at(rig, [-0.05, 0.0, 3.0], 1, 0),
+                         np.zeros(3))
+    ekf.x[:] = [-0.05, -0.1, 3.0, 0.0, 0.0, -20.0]          # passes 5 cm to the left, 0.1 m higher
+    ekf.P = np.eye(6) * 1e-6
+    ctl.decision = {"t": 0.0, "label": "hit", "dodge": 1, "forced": False, "revised": False}   # left: towards it
+    ctl._dodge = 1
+    ctl.observe(none, none, np.zeros(6), 1e-3)
+    assert ctl._dodge == 1                                   # one step is not enough
+    ctl.observe(none, none, np.zeros(6), 2e-3)
+    assert ctl._dodge == ctl.decision["dodge"] == 2 and ctl.decision["redirected"]
+    assert ctl.decision["t"] == 0.0 and ctl.decision["label"] == "hit"
+    late = EKFDodger(env, ekf={"redirect_window": 0.01})
+    late.ekf, late._dodge = ekf, 1
+    late.decision = {"t": 0.0, "label": "hit", "dodge": 1, "forced": False, "revised": False}
+    for t in (0.02, 0.021):
+        late.observe(none, none, np.zeros(6), t)
+    assert late._dodge == 1 and "redirected" not in late.decision

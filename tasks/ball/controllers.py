@@ -11,7 +11,9 @@ nothing while the quadrotor hovers, so the controller keeps watching and a later
 ``perceive(events_left, events_right, odometry) -> (label or None, dodge, forced)``.
 
 ``EKFDodger`` is the classical baseline: ``tracker.BallTracker`` per camera, stereo matching and
-triangulation to start ``ekf.BallEKF``, sequential per-camera EKF updates, and ``ekf.decide``.
+triangulation to start ``ekf.BallEKF``, sequential per-camera EKF updates (``_fuse``: a filter that started
+from a wrong pair is restarted), ``ekf.decide``, and for ``redirect_window`` s after a hit a turn of the
+dodge when the estimate shows it failing (``after_decision``; the decision's ``redirected``).
 The spiking controller is ``tasks.ball.spiking.SNNDodger``.
 """
 from __future__ import annotations
@@ -20,9 +22,13 @@ import numpy as np
 
 from ..envs.camera import events_from_obs
 from ..envs.controller import Controller
-from .ekf import BallEKF, EKFParams, choose_dodge, decide, predict_impact, stereo_match
+from .ekf import BallEKF, EKFParams, choose_dodge, decide, dodge_misses, predict_impact, stereo_match
 from .quadrotor import DODGE_NAMES, QuadState, advance, dodge_command, thrust_command
 from .tracker import BallTracker, TrackerParams
+
+
+#: m: how much more a new direction must clear than the failing one to turn to it (``after_decision``)
+REDIRECT_MARGIN = 0.05
 
 
 def events_of(cam_obs) -> np.ndarray:
@@ -152,6 +158,8 @@ class EKFDodger(Dodger):
         self._used = [-1.0, -1.0]
         self.impact = None
         self.log = []           # (t, c, sigma, T) per step once the EKF runs
+        self.restarts = 0       # filters dropped after restart_after gated-out measurements in a row
+        self._candidate = 0     # the direction choose_dodge picked on the last step after a hit
         self._normals = np.random.default_rng(12345).standard_normal((int(self.ekf_params.samples), 6))
 
     def _track(self, ev_left, ev_right, odometry, t):
@@ -178,9 +186,23 @@ class EKFDodger(Dodger):
                         best, best_d = tr, d
             if best is not None:
                 meas.append((best.t, cam, best))
+        self._fuse(meas, q)
+
+    def _fuse(self, meas, q) -> None:
+        """Sequential EKF updates with ``meas`` [(t_us, cam, track)]. A filter that has gated out
+        ``restart_after`` measurements in a row, more than it ever accepted, started from a wrong stereo
+        pair (a first read-out of a few events): it is dropped and starts again from the next pair (the
+        measurements it saw stay used). A filter that had locked on is kept (near the quadrotor the ball
+        leaves the view and its measurements are gated out: a restart there would start from the worst
+        pair of the flight)."""
+        ekf = self.ekf
         for t_us, cam, tr in sorted(meas, key=lambda m: m[0]):
             if ekf.update(max(t_us * 1e-6, ekf.t), cam, tr, q):
                 self._used[cam] = tr.t
+        n = self.ekf_params.restart_after
+        if n and ekf.rejected_run >= n and ekf.rejected_run > ekf.updates:
+            self.ekf = BallEKF(self.rig, self.ball_radius, self.ekf_params, gravity=self.quad.gravity)
+            self.restarts += 1
 
     def perceive(self, ev_left, ev_right, odometry, t):
         self._track(ev_left, ev_right, odometry, t)
@@ -198,7 +220,33 @@ class EKFDodger(Dodger):
         return label, dodge, forced
 
     def after_decision(self, ev_left, ev_right, odometry, t) -> None:
+        """Keep tracking; for ``redirect_window`` s after a hit the dodge's direction may turn: when the
+        dodge flown is now predicted to fail (its miss distance, ``dodge_misses``, below ``r_safe``) and
+        another clears ``r_safe`` and ``REDIRECT_MARGIN`` more, on two steps in a row, the quadrotor turns
+        to it (``decision["redirected"]``). The hit itself is final and keeps its time. Early on the depth
+        velocity is barely observed, so the crossing point, and with it the best direction, can move
+        while the quadrotor, behind its thrust lag, has hardly moved (0.2 mm and 0.07 m/s 10 ms into a
+        sideways dodge)."""
         self._track(ev_left, ev_right, odometry, t)
+        d, ekf = self.decision, self.ekf
+        if d["label"] != "hit" or not t - d["t"] <= self.ekf_params.redirect_window or not ekf.initialised:
+            return
+        ekf.predict(t)
+        imp = predict_impact(ekf.x, ekf.P, odometry[:3], self.quad.gravity, self._normals,
+                             self.ekf_params.speed_range)
+        if imp is None:
+            return
+        self.impact = imp
+        miss = dodge_misses(imp.m, imp.T, self.reach)
+        k = int(np.argmax(miss[1:])) + 1
+        # turn only away from a dodge now predicted to fail, to one predicted to clear by a margin
+        # (near the centre the three dodges leave similar misses, and noise would flip between them)
+        wins = k != self._dodge and miss[self._dodge] < self.ekf_params.r_safe and \
+            miss[k] > max(self.ekf_params.r_safe, miss[self._dodge] + REDIRECT_MARGIN)
+        if wins and k == self._candidate:
+            self._dodge = d["dodge"] = k
+            d["redirected"] = True
+        self._candidate = k if wins else 0
 
     def predicted_path(self):
         ekf = self.ekf

@@ -12,7 +12,9 @@ rejected. The
 model is non-linear only in the projection, linearised at the prediction (the "extended" part).
 Initialisation: a stereo-matched pair (same row within ``1.5 + 0.2 r`` px, positive disparity, similar
 radii) triangulated (``StereoRig.triangulate``), its covariance from the pixel noise; velocity from the
-prior ``(0, 0, -prior_speed)`` +- ``prior_sigma`` (the ball comes from in front).
+prior ``(0, 0, -prior_speed)`` +- ``prior_sigma`` (the ball comes from in front). A filter that has
+gated out ``restart_after`` measurements in a row, more than it ever accepted, started from a wrong pair
+(``rejected_run``): the controllers drop it and start again from the next pair (``controllers.EKFDodger``).
 
 Decision (``predict_impact``, ``decide``): a path crosses the quadrotor's plane ``z = z_q`` after
 ``T = -(Z - z_q) / Vz``, at the offset ``m = (X + Vx T, Y + Vy T + g T^2/2) - q``; its closest approach
@@ -28,7 +30,8 @@ final (the dodge is flown at once); a miss costs nothing while the quadrotor hov
 keep watching and a later hit replaces it (``controllers.Dodger.observe``): ``k_miss`` can be small and
 the misses quick, while ``k_sigma`` sets the precision of the dodges (``benchmarks/sweep_ball_ekf.py``). The
 dodge: left, right or up, whichever leaves the largest miss distance after the displacement the
-quadrotor reaches in ``T``.
+quadrotor reaches in ``T`` (``dodge_misses``); for ``redirect_window`` s after the hit the controllers may
+turn a dodge now predicted to fail to one predicted to clear (``controllers.EKFDodger.after_decision``).
 """
 from __future__ import annotations
 
@@ -60,6 +63,8 @@ class EKFParams:
     min_span: float = 4e-3                  # s of measurements before any decision
     samples: int = 256                      # paths drawn from the state's Gaussian for the spread
     speed_range: tuple = (5.0, 30.0)        # the throws' known forward speeds (m/s): paths outside are dropped
+    redirect_window: float = 0.01           # s after a hit in which the dodge may turn (controllers.EKFDodger)
+    restart_after: int = 5                  # gated out in a row, more than accepted: restart (0: never)
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -77,6 +82,7 @@ class BallEKF:
         self.t_init = None
         self.updates = 0
         self.rejected = 0
+        self.rejected_run = 0          # measurements gated out in a row (since the last accepted one)
 
     @property
     def initialised(self) -> bool:
@@ -106,6 +112,7 @@ class BallEKF:
         self.t_init = float(t)
         self.updates = 0
         self.rejected = 0
+        self.rejected_run = 0
         return True
 
     def predict(self, t: float) -> None:
@@ -160,6 +167,7 @@ class BallEKF:
         Si = np.linalg.inv(S)
         if float(y @ Si @ y) > p.gate * (len(y) / 2):
             self.rejected += 1
+            self.rejected_run += 1
             return False
         K = self.P @ H.T @ Si
         self.x = self.x + K @ y
@@ -167,6 +175,7 @@ class BallEKF:
         P = IKH @ self.P @ IKH.T + K @ Rm @ K.T
         self.P = 0.5 * (P + P.T)
         self.updates += 1
+        self.rejected_run = 0
         return True
 
     def path(self, t_end: float, n: int = 40) -> np.ndarray:
@@ -259,17 +268,23 @@ def stereo_match(left, right, max_disparity: float = 60.0) -> bool:
                 and abs(left.radius - right.radius) <= 1.0 + 0.3 * r)
 
 
-def choose_dodge(m, T: float, reach) -> int:
-    """The dodge (1 left, 2 right, 3 up: ``tasks.ball.quadrotor.DODGES``) that leaves the largest miss
-    distance from the impact offset ``m`` (x, y) after ``reach(direction, T)`` metres of displacement."""
-    best, best_d = 1, -1.0
+def dodge_misses(m, T: float, reach) -> np.ndarray:
+    """(4,): the miss distance each dodge leaves (index as ``tasks.ball.quadrotor.DODGES``: 0 hover, 1
+    left, 2 right, 3 up) from the impact offset ``m`` (x, y) after ``reach(direction, T)`` metres of
+    displacement (hover: ``|m|``)."""
+    out = np.empty(4)
+    out[0] = float(np.hypot(m[0], m[1]))
     for k, e in ((1, (-1.0, 0.0)), (2, (1.0, 0.0)), (3, (0.0, -1.0))):
         dist = reach(k, T)
-        miss = float(np.hypot(m[0] - dist * e[0], m[1] - dist * e[1]))
-        if miss > best_d:
-            best, best_d = k, miss
-    return best
+        out[k] = float(np.hypot(m[0] - dist * e[0], m[1] - dist * e[1]))
+    return out
+
+
+def choose_dodge(m, T: float, reach) -> int:
+    """The dodge (1 left, 2 right, 3 up: ``tasks.ball.quadrotor.DODGES``) that leaves the largest miss
+    distance (``dodge_misses``); the first of equals."""
+    return int(np.argmax(dodge_misses(m, T, reach)[1:])) + 1
 
 
 __all__ = ["EKFParams", "BallEKF", "Impact", "impacts", "predict_impact", "decide", "stereo_match",
-           "choose_dodge"]
+           "choose_dodge", "dodge_misses"]

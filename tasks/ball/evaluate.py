@@ -3,8 +3,8 @@
 ``run_episode(env, controller, seed)`` plays one throw and returns a record (a dict):
 ``seed``, the throw (``speed``, ``distance``, ``closest``, ``flight_time``), ``would_hit``, ``hit``,
 ``first_ball_event_t`` (s, the ball's first event in either camera, sensor time), the decision
-(``decision_t``, ``label``, ``dodge``, ``forced``, ``revised``; None without one) and ``decision_ms``, the
-decision's time after the first ball event (what the thesis calls the decision time), plus ``sim_s``,
+(``decision_t``, ``label``, ``dodge``, ``forced``, ``revised``, ``redirected``; None without one) and
+``decision_ms``, the decision's time after the first ball event (what the thesis calls the decision time), plus ``sim_s``,
 ``cpu_s`` (thread CPU time of controller and environment) and ``env_cpu_s`` (the environment alone).
 A missing decision counts as "miss" (no dodge).
 
@@ -67,6 +67,7 @@ def details(records) -> dict:
             "accuracy_pct": _pct(int((pred == would).sum()), len(records)),
             "no_decision": sum(r["label"] is None for r in records),
             "forced": sum(bool(r["forced"]) for r in records),
+            "redirected": sum(bool(r.get("redirected")) for r in records),
             "false_alarm_hits": int((~would & hit).sum()),
             "decision_ms_p90": float(np.percentile(lat, 90)) if len(lat) else float("nan"),
             "sim_s": sim, "cpu_s": sum(r["cpu_s"] for r in records),

@@ -43,7 +43,8 @@ def _row(rec) -> dict:
             "closest": th.get("closest"), "flight_time": th.get("flight_time"),
             "would_hit": bool(info.get("would_hit")), "hit": bool(info.get("hit")), "first_ball_event_t": first,
             "decision_t": t, "label": d.get("label"), "dodge": d.get("dodge", 0), "forced": d.get("forced", False),
-            "revised": d.get("revised", False), "decision_ms": (t - first) * 1e3 if t is not None and first >= 0 else None,
+            "revised": d.get("revised", False), "redirected": d.get("redirected", False),
+            "decision_ms": (t - first) * 1e3 if t is not None and first >= 0 else None,
             "sim_s": rec.sim_s, "cpu_s": rec.controller_cpu_s + rec.env_cpu_s, "env_cpu_s": rec.env_cpu_s}
 
 

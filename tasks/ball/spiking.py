@@ -298,9 +298,7 @@ class SNNDodger(EKFDodger):
                 self._used = [bl.t, br.t]
             return
         meas = [(tr.t, cam, tr) for cam, tr in enumerate(tracks) if tr is not None and tr.t > self._used[cam]]
-        for t_us, cam, tr in sorted(meas, key=lambda m: m[0]):
-            if ekf.update(max(t_us * 1e-6, ekf.t), cam, tr, q):
-                self._used[cam] = tr.t
+        self._fuse(meas, q)
 
     def _readout_track(self, cam, t_us):
         c = self._readout[cam]

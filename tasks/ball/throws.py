@@ -66,7 +66,8 @@ class Throw:
         if isinstance(t, (float, int)):          # one time (the env's per-step info): the same floats, plainly
             s = max(float(t) - self.t_release, 0.0)
             p, v = self.p0, self.v0
-            return np.array([p[0] + v[0] * s + 0.0, p[1] + v[1] * s + 0.5 * self.gravity * s * s, p[2] + v[2] * s + 0.0])
+            return np.array([p[0] + v[0] * s + 0.0, p[1] + v[1] * s + 0.5 * self.gravity * s * s,
+                             p[2] + v[2] * s + 0.0])
         s = np.maximum(np.asarray(t, np.float64) - self.t_release, 0.0)[..., None]
         return self.p0 + self.v0 * s + 0.5 * np.array([0.0, self.gravity, 0.0]) * s * s
 
