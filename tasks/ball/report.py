@@ -122,9 +122,10 @@ def decision_histogram(series: dict, path: str, bin_ms: float = 2.0, title: str 
         if len(lat[k]):
             med = float(np.median(lat[k]))
             cv2.line(img, (int(fx(min(med, top))), y0), (int(fx(min(med, top))), y1), col, 2)
-            _text(img, f"{k}: median {med:.1f} ms (n = {len(lat[k])})", (x0 + 10, y0 + 20 + 18 * j), 0.45, col)
+            # the legend in the right half, clear of the bars near the target
+            _text(img, f"{k}: median {med:.1f} ms (n = {len(lat[k])})", ((x0 + x1) // 2, y0 + 20 + 18 * j), 0.45, col)
     cv2.line(img, (int(fx(15)), y0), (int(fx(15)), y1), (0, 160, 0), 1, cv2.LINE_AA)
-    _text(img, "15 ms target", (int(fx(15)) + 4, y1 - 8), 0.4, (0, 130, 0))
+    _text(img, "15 ms target (green line)", ((x0 + x1) // 2, y0 + 20 + 18 * n), 0.4, (0, 130, 0))
     _text(img, title or "BallDodge-v0: decision time", (x0, 30), 0.55)
     cv2.imwrite(path, img)
     return path
@@ -135,7 +136,7 @@ def accuracy_vs_speed(series: dict, path: str, title: str = "") -> str:
     import cv2
     W, H = 760, 420
     img = _canvas(W, H)
-    x0, y0, x1, y1 = 60, 50, W - 20, H - 60
+    x0, y0, x1, y1 = 60, 62 + 18 * len(series), W - 20, H - 60          # the legend above the bars
     bins = np.asarray(SPEED_BINS)
     fx = (lambda v: x0 + (x1 - x0) * (v - bins[0]) / (bins[-1] - bins[0]))
     fy = (lambda p: y1 - (y1 - y0) * p / 100.0)
@@ -155,7 +156,7 @@ def accuracy_vs_speed(series: dict, path: str, title: str = "") -> str:
             b = fx(bins[i]) + (fx(bins[i + 1]) - fx(bins[i])) * (0.1 + 0.8 * (j + 1) / n)
             cv2.rectangle(img, (int(a) + 1, int(fy(pct))), (int(b) - 1, y1), col, -1)
             _text(img, f"{ok[m].sum()}/{m.sum()}", (int(a) + 2, int(fy(pct)) - 4), 0.35)
-        _text(img, f"{k}: {100.0 * ok.mean():.1f} % of {len(rs)}", (x0 + 10, y0 + 20 + 18 * j), 0.45, col)
+        _text(img, f"{k}: {100.0 * ok.mean():.1f} % of {len(rs)}", ((x0 + x1) // 2, 52 + 18 * j), 0.45, col)
     _text(img, title or "BallDodge-v0: hit / miss prediction accuracy against throw speed", (x0, 30), 0.55)
     cv2.imwrite(path, img)
     return path
