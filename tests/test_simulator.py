@@ -205,6 +205,37 @@ def test_leak_catch_up_of_due_pixels_equals_walking_every_pixel():
     assert all(np.array_equal(x, y) for x, y in zip(a, b))
 
 
+def test_full_chunk_buffer_resumes_and_look_then_step_equals_step_with_image():
+    """kernels.crossings writes a pixel's state only once its events fit: a chunk buffer of 8 events
+    (grown many times in mid-pass) gives the same events as the default one; and step(t, image), which
+    commits the image in the scan, gives the same as look(image) followed by step(t) (commit apart)."""
+    from encoders import scenes
+    sc = scenes.get("shapes", width=60, height=45, duration=0.5, seed=4)
+
+    def run(tiny, look_first):
+        arr = PixelArray(60, 45, get_sensor("ideal", leak_hz=2.0, refractory_us=100.0, sigma_c=0.03,
+                                          shot_noise_hz=0.5), seed=7)
+        if tiny:
+            arr._grow(8)
+        buf = np.empty((45, 60), np.float32)
+        arr.reset(0, sc.render(0.0, out=buf))
+        chunks = []
+        for k in range(1, 151):
+            img = sc.render(k * 3e-3, out=buf)
+            if look_first:
+                arr.look(img, sc.dirty)
+                arr.step(k * 3000)
+            else:
+                arr.step(k * 3000, img, sc.dirty)
+            chunks.append(arr.flush())
+        return chunks
+
+    ref = run(False, False)
+    assert sum(len(c) for c in ref) > 1000 and max(len(c) for c in ref) > 8
+    for other in (run(True, False), run(False, True)):
+        assert all(np.array_equal(x, y) for x, y in zip(ref, other))
+
+
 def test_refractory_period_is_honoured():
     rng = np.random.default_rng(2)
     i0 = rng.uniform(0.05, 0.1, (10, 10)).astype(np.float32)

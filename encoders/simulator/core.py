@@ -53,7 +53,8 @@ class PixelArray:
         self._due = np.zeros(n, np.int64)
         self._t_due = np.full(n, -1e300)             # when each pixel's leak may fire (leak_due_times)
         self.blind = np.full(n, kernels.NO_BLIND)
-        self._counts = np.zeros(n, np.int64)
+        self._no_due = np.empty(0)
+        self._committed = False
         self._lnew = np.zeros(n)
         self._inten = np.full(n, -1.0, np.float32)   # last intensity seen (-1: none yet)
         self._idx = np.zeros(n, np.int64)
@@ -79,6 +80,10 @@ class PixelArray:
         """Scan a candidate next image (only inside ``rects`` when given: (k, 4) rows y0, y1, x0, x1
         bounding every pixel that may have changed) without taking it; returns the largest |change of
         log intensity| it would bring. ``step`` then takes the image looked at last."""
+        return self._look(image, rects, False)
+
+    def _look(self, image, rects, take: bool) -> float:
+        """``look``; with ``take`` the image is committed in the same pass (``step(t, image)``)."""
         img = np.asarray(image)
         if img.shape != (self.height, self.width):
             raise ValueError(f"image shape {img.shape} != ({self.height}, {self.width})")
@@ -91,13 +96,16 @@ class PixelArray:
         rects = self._full if rects is None else np.asarray(rects, np.int64).reshape(-1, 4)
         self._stamp += 1
         self._n_idx, self.last_change = kernels.scan(img, rects, self._inten, float(self.sensor.log_eps),
-                                                     self._lnew, self._idx, self._lvals, self._mark, self._stamp)
+                                                     self._lnew, self._idx, self._lvals, self._mark, self._stamp,
+                                                     take)
         self._looked = img
         self._looked_rects = rects
+        self._committed = take
         return self.last_change
 
     def _take(self) -> None:
-        kernels.commit(self._looked, self._idx, self._n_idx, self._lvals, self._inten, self._lnew)
+        if not self._committed:
+            kernels.commit(self._looked, self._idx, self._n_idx, self._lvals, self._inten, self._lnew)
         self._looked = None
         if self._looked_rects is not self._full and self._n_idx == 0:
             return                         # nothing moved: keep the gradient of what moved last
@@ -110,7 +118,7 @@ class PixelArray:
     def reset(self, t_us: float, image) -> None:
         self._inten[:] = np.nan                       # differs from everything: the first image is taken whole
         self._steps_since_gradient = 0
-        self.look(image)
+        self._look(image, None, True)
         self._take()
         self.t_origin = float(t_us)
         self.lraw[:] = self._lnew
@@ -134,7 +142,7 @@ class PixelArray:
         if not t_us > self.t_us:
             raise ValueError(f"sample time {t_us} us is not after the previous one ({self.t_us} us)")
         if image is not None:
-            self.look(image, rects)
+            self._look(image, rects, True)
         elif self._looked is None:
             raise RuntimeError("step() without an image needs look() first")
         self._take()
@@ -153,22 +161,22 @@ class PixelArray:
                 a[:self._n_buf] = b[:self._n_buf]
 
     def _advance(self, t0, t1, idx, n_idx) -> int:
-        """Events of the listed pixels up to t1 (count, then fill into their own slots of the chunk buffer)."""
-        args = (t0, t1, idx, n_idx, self.lraw, self._lnew, self.tlast, self.leak, self.t_origin, self.ref,
-                self.blind, self.con, self.coff, float(self.sensor.refractory_us))
-        total = kernels.count_crossings(*args, self._counts)
-        a, b = self._n_buf, self._n_buf + total
-        if b > len(self._buf[0]):
-            self._grow(max(2 * len(self._buf[0]), b))
-        # the fill pass runs even without events: it advances the pixels' state
-        got = kernels.fill_crossings(*args, self._counts, self.width, *(f[a:b] for f in self._buf))
-        if got != total:
-            raise RuntimeError(f"simulator kernel wrote {got} events for {total} counted")
-        if self._leaky:
-            kernels.leak_due_times(idx, n_idx, self.lraw, self.leak, self.t_origin, self.ref, self.blind, self.con,
-                                   self._t_due)
-        self._n_buf = b
-        return total
+        """Events of the listed pixels up to t1, appended to the chunk buffer (``kernels.crossings``: one
+        pass that also advances the pixels' state, even without events; resumed after growing the buffer
+        when it runs out)."""
+        t_due = self._t_due if self._leaky else self._no_due
+        start = self._n_buf
+        j, pos = 0, start
+        while True:
+            j, pos = kernels.crossings(t0, t1, idx, j, n_idx, self.lraw, self._lnew, self.tlast, self.leak,
+                                       self.t_origin, self.ref, self.blind, self.con, self.coff,
+                                       float(self.sensor.refractory_us), t_due, self.width, *self._buf, pos)
+            if j >= n_idx:
+                break
+            self._n_buf = pos
+            self._grow(2 * len(self._buf[0]))
+        self._n_buf = pos
+        return pos - start
 
     # -- output --------------------------------------------------------------------------------------
     def _noise(self, t0: float, t1: float) -> list:

@@ -4,9 +4,10 @@ anti-aliased straight edge crossing the pixel at constant speed, whose coverage 
 crossing of ``ref +- C`` gets its own interpolated time (several crossings -> several events). The leak
 ramp, which acts on the log level, is linear in log.
 
-Kernels run count-then-fill: ``count_crossings`` computes how many events each pixel emits without
-touching its state, a prefix sum gives each pixel its own output slots, ``fill_crossings`` writes them
-and advances the state. No shared counters, so both passes could be ``prange``.
+``crossings`` writes each pixel's events and advances its state in one pass (it used to count first and
+fill in a second pass: one pass over the listed pixels is ~1.3x faster on the closed-loop envs,
+``benchmarks/bench_tasks.py``); a pixel's state is written only once its events fit the buffer, so a
+full buffer is grown and the pass resumed at that pixel, with the same events.
 """
 from __future__ import annotations
 
@@ -20,12 +21,13 @@ _MAX_PER_PIXEL = 1 << 20  # safety cap on events of one pixel in one interval (n
 
 
 @numba.njit(cache=True)
-def scan(intensity, rects, prev, eps, lnew, idx, lvals, mark, stamp):
+def scan(intensity, rects, prev, eps, lnew, idx, lvals, mark, stamp, take):
     """Look at a new 2-D intensity image inside ``rects`` ((k, 4) int64 rows y0, y1, x0, x1, half-open;
     overlaps are fine: ``mark[i] == stamp`` once pixel i is listed): every pixel whose value differs from
     ``prev`` (flat) is listed in ``idx`` with its new ``log(clip(I, 0, 1e6) + eps)`` (NaN -> 0) in
-    ``lvals``. Nothing else changes (see ``commit``), so a sample can be rejected. Returns (number listed,
-    largest |change of log| against ``lnew``)."""
+    ``lvals``. Returns (number listed, largest |change of log| against ``lnew``). Without ``take`` nothing
+    else changes (see ``commit``), so a sample can be rejected; with ``take`` the image is committed in
+    the same pass (``prev`` and ``lnew`` of the listed pixels updated, as ``commit`` would)."""
     h, w = intensity.shape
     n = 0
     big = 0.0
@@ -51,6 +53,9 @@ def scan(intensity, rects, prev, eps, lnew, idx, lvals, mark, stamp):
                     big = max(big, abs(lv - lnew[i]))
                     idx[n] = i
                     lvals[n] = lv
+                    if take:
+                        prev[i] = v
+                        lnew[i] = lv
                     n += 1
     return n, big
 
@@ -180,14 +185,6 @@ def _due_time(i, lraw, leak, t_origin, ref, blind, con):
 
 
 @numba.njit(cache=True)
-def leak_due_times(idx, n_idx, lraw, leak, t_origin, ref, blind, con, t_due):
-    """``t_due`` of the listed pixels (just updated), see ``_due_time``."""
-    for j in range(n_idx):
-        i = idx[j]
-        t_due[i] = _due_time(i, lraw, leak, t_origin, ref, blind, con)
-
-
-@numba.njit(cache=True)
 def due_pixels(t, t_due, lraw, lnew, tlast, leak, t_origin, ref, blind, con, coff, out):
     """The pixels whose leak ramp has reached a threshold by ``t`` (an ON event is due): listed into
     ``out``; returns how many. Candidates come from ``t_due``;
@@ -210,86 +207,59 @@ def due_pixels(t, t_due, lraw, lnew, tlast, leak, t_origin, ref, blind, con, cof
 
 
 @numba.njit(cache=True)
-def count_crossings(t0, t1, idx, n_idx, lraw, lnew, tlast, leak, t_origin, ref, blind, con, coff, refr, counts):
-    """Event counts of the listed pixels ``idx[:n_idx]`` from their last update to ``t1`` (into
-    ``counts[j]``), state untouched; returns the total. A pixel's level is constant (plus the leak ramp)
-    from its last update to ``t0``, then linear to ``lnew`` at ``t1``; unlisted pixels saw no change and
-    are brought up to date when next listed."""
-    total = 0
-    for j in range(n_idx):
-        i = idx[j]
-        r = ref[i]
-        b = blind[i]
-        if b <= NO_BLIND and _quiet(i, t0, t1, lraw, lnew, tlast, leak, t_origin, r, con, coff):
-            counts[j] = 0
-            continue
-        n = 0
-        for seg in range(2):
-            sa, sb, la, lb = _segment(seg, t0, t1, lraw[i], lnew[i], tlast[i], leak[i], t_origin)
-            if not sb > sa:
-                continue
-            lin = seg == 1          # a sample-to-sample change: intensity linear in time
-            r, b, asleep = _wake(sa, sb, la, lb, lin, r, b)
-            if asleep:
-                continue
-            while n < _MAX_PER_PIXEL:
-                pol, te, r, b2, more = _next(sa, sb, la, lb, lin, r, con[i], coff[i], refr)
-                if pol < 0:
-                    break
-                n += 1
-                b = b2
-                if not more:
-                    break
-        counts[j] = n
-        total += n
-    return total
+def crossings(t0, t1, idx, j0, n_idx, lraw, lnew, tlast, leak, t_origin, ref, blind, con, coff, refr, t_due,
+              w, ev_t, ev_x, ev_y, ev_p, pos):
+    """The events of the listed pixels ``idx[j0:n_idx]`` from their last update to ``t1``, written from
+    slot ``pos`` of the chunk buffer ``ev_*`` (pixel order), and every listed pixel's state advanced
+    (resets at the end of refractory periods need no event); with leak (``t_due`` not empty) each one's
+    ``t_due`` is refreshed (``_due_time``). A pixel's level is constant (plus the leak ramp) from its last
+    update to ``t0``, then linear to ``lnew`` at ``t1``; unlisted pixels saw no change and are brought up
+    to date when next listed.
 
-
-@numba.njit(cache=True)
-def fill_crossings(t0, t1, idx, n_idx, lraw, lnew, tlast, leak, t_origin, ref, blind, con, coff, refr, counts,
-                   w, ev_t, ev_x, ev_y, ev_p):
-    """Write the events counted by ``count_crossings`` (pixel order, each pixel in its own slots) and
-    advance every listed pixel's state (resets at the end of refractory periods need no event)."""
-    pos = 0
+    Returns (j, pos): ``j == n_idx`` when every pixel is done, ``pos`` the slots filled; if the buffer runs
+    out at pixel ``j``, that pixel is left untouched (its state is written only once its events fit) and
+    the caller grows the buffer and calls again from ``j``. One pass, and no shared counter across
+    pixels but ``pos``."""
     cap = ev_t.shape[0]
-    for j in range(n_idx):
+    leaky = t_due.shape[0] > 0
+    for j in range(j0, n_idx):
         i = idx[j]
         r = ref[i]
         b = blind[i]
-        if b <= NO_BLIND and _quiet(i, t0, t1, lraw, lnew, tlast, leak, t_origin, r, con, coff):
-            lraw[i] = lnew[i]           # fast path: no event, only the level changes
-            if t1 > tlast[i]:
-                tlast[i] = t1
-            continue
-        k = pos
-        for seg in range(2):
-            sa, sb, la, lb = _segment(seg, t0, t1, lraw[i], lnew[i], tlast[i], leak[i], t_origin)
-            if not sb > sa:
-                continue
-            lin = seg == 1          # a sample-to-sample change: intensity linear in time
-            r, b, asleep = _wake(sa, sb, la, lb, lin, r, b)
-            if asleep:
-                continue
-            while k - pos < _MAX_PER_PIXEL:
-                pol, te, r, b2, more = _next(sa, sb, la, lb, lin, r, con[i], coff[i], refr)
-                if pol < 0:
-                    break
-                if k < cap:
-                    ev_t[k] = np.int64(math.floor(te + 0.5))
-                    ev_x[k] = i % w
-                    ev_y[k] = i // w
-                    ev_p[k] = pol
-                k += 1
-                b = b2
-                if not more:
-                    break
-        ref[i] = r
-        blind[i] = b
+        if not (b <= NO_BLIND and _quiet(i, t0, t1, lraw, lnew, tlast, leak, t_origin, r, con, coff)):
+            k = pos
+            for seg in range(2):
+                sa, sb, la, lb = _segment(seg, t0, t1, lraw[i], lnew[i], tlast[i], leak[i], t_origin)
+                if not sb > sa:
+                    continue
+                lin = seg == 1          # a sample-to-sample change: intensity linear in time
+                r, b, asleep = _wake(sa, sb, la, lb, lin, r, b)
+                if asleep:
+                    continue
+                while k - pos < _MAX_PER_PIXEL:
+                    pol, te, r, b2, more = _next(sa, sb, la, lb, lin, r, con[i], coff[i], refr)
+                    if pol < 0:
+                        break
+                    if k < cap:
+                        ev_t[k] = np.int64(math.floor(te + 0.5))
+                        ev_x[k] = i % w
+                        ev_y[k] = i // w
+                        ev_p[k] = pol
+                    k += 1
+                    b = b2
+                    if not more:
+                        break
+            if k > cap:
+                return j, pos
+            ref[i] = r
+            blind[i] = b
+            pos = k
         lraw[i] = lnew[i]
         if t1 > tlast[i]:
             tlast[i] = t1
-        pos += counts[j]
-    return pos
+        if leaky:
+            t_due[i] = _due_time(i, lraw, leak, t_origin, ref, blind, con)
+    return n_idx, pos
 
 
 @numba.njit(cache=True)
