@@ -167,18 +167,34 @@ def events_from_obs(obs) -> np.ndarray:
     return ev
 
 
+#: ``obs["events"]``'s rows seen as records: a structured view of the int64 array, no copy
+OBS_ROW_DTYPE = np.dtype([(name, "<i8") for name in EVENT_COLUMNS])
+
+
+def obs_event_view(obs) -> np.ndarray:
+    """The events of an ``obs_type="events"`` observation as a 1-D record array with int64 fields ``t``,
+    ``x``, ``y``, ``p`` that *views* ``obs["events"]`` (no copy; ``events_from_obs`` makes a copy in the
+    project's ``EVENT_DTYPE``). What the spiking controllers feed to ``EventEngine`` every step: at 666 Hz
+    the copy was a tenth of the controller's own time."""
+    n = int(obs["count"])
+    a = obs["events"]
+    if not (isinstance(a, np.ndarray) and a.dtype == np.int64 and a.ndim == 2 and a.shape[1] == 4
+            and a.flags.c_contiguous):
+        return events_from_obs(obs)
+    return a[:n].view(OBS_ROW_DTYPE)[:, 0]
+
+
 def feed_obs(engine, obs, info) -> float:
     """Run ``engine`` (an ``EventEngine`` at rest at the episode's ``t = 0``, ``t0=0``) on the events of
     ``obs`` up to the step's time ``info["t"]``, or only let it leak there when the step brought none;
     returns that time (us), where the controller reads the network. The one engine step every spiking
     controller takes."""
     t_end = info["t"] * 1e6
-    ev = events_from_obs(obs)
-    if len(ev):
-        engine.run(ev, until_t=t_end)
+    if int(obs["count"]):
+        engine.run(obs_event_view(obs), until_t=t_end)
     elif t_end > 0:
         engine.flush(t_end)
     return t_end
 
 
-__all__ = ["EventCamera", "events_from_obs", "feed_obs", "OBS_TYPES", "EVENT_COLUMNS"]
+__all__ = ["EventCamera", "events_from_obs", "obs_event_view", "feed_obs", "OBS_TYPES", "EVENT_COLUMNS"]
