@@ -122,6 +122,7 @@ def make_texture(seed: int, params: LineParams, size: int = 256, tile_m: float =
 
 
 NEAR_BLOCK = 16          # field cells per block of the "near the paint" mask
+NEAR_SHIFT = 4           # log2(NEAR_BLOCK)
 
 
 def paint_field(line: Line, res: float = 0.005, band: float = 0.12):
@@ -241,14 +242,16 @@ class Renderer:
         return np.clip(lv, 0, n_levels - 1)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, fastmath=True)
 def render_floor(out, gx, gy, inv_fp, level, pose_x, pose_y, pose_c, pose_s, tex, tex_off, tex_size, inv_texel,
                  field, near, fx0, fy0, fres, paint):
     """The camera's frame (flat float32, row-major) with the vehicle at (pose_x, pose_y), heading
     (cos, sin) = (pose_c, pose_s); ``inv_fp``: 1 / each pixel's footprint (m), ``inv_texel``: 1 / the texel
     size (m) of each mip level. Texture sizes are powers of two (wrap by masking); ``near`` marks the
     blocks of ``NEAR_BLOCK`` x ``NEAR_BLOCK`` field cells that hold paint within the band (the field is
-    read only there: it is large, and most of the floor is far from the line)."""
+    read only there: it is large, and most of the floor is far from the line). ``fastmath``: the
+    environment renders ~2.7 frames per 10 ms step, 40 % of its time (``benchmarks/bench_tasks.py
+    --only line``); it is 1.15x faster so."""
     fh, fw = field.shape
     inv_fres = 1.0 / fres
     for i in range(out.shape[0]):
@@ -275,19 +278,17 @@ def render_floor(out, gx, gy, inv_fp, level, pose_x, pose_y, pose_c, pose_s, tex
                                                                               + au * tex[r1 + ju])
         gxf = (wx - fx0) * inv_fres
         gyf = (wy - fy0) * inv_fres
-        cov = 0.0
         if gxf >= 0.0 and gyf >= 0.0 and gxf < fw - 1 and gyf < fh - 1:
             cx = np.int64(gxf)
             cy = np.int64(gyf)
-            if near[cy // NEAR_BLOCK, cx // NEAR_BLOCK] == 0:
-                out[i] = t
-                continue
-            bx = gxf - cx
-            by = gyf - cy
-            d = ((1.0 - by) * ((1.0 - bx) * field[cy, cx] + bx * field[cy, cx + 1])
-                 + by * ((1.0 - bx) * field[cy + 1, cx] + bx * field[cy + 1, cx + 1]))
-            cov = min(1.0, max(0.0, 0.5 - d * inv_fp[i]))
-        out[i] = t + (paint - t) * cov
+            if near[cy >> NEAR_SHIFT, cx >> NEAR_SHIFT] != 0:      # cx, cy >= 0
+                bx = gxf - cx
+                by = gyf - cy
+                d = ((1.0 - by) * ((1.0 - bx) * field[cy, cx] + bx * field[cy, cx + 1])
+                     + by * ((1.0 - bx) * field[cy + 1, cx] + bx * field[cy + 1, cx + 1]))
+                cov = min(1.0, max(0.0, 0.5 - d * inv_fp[i]))
+                t = t + (paint - t) * cov
+        out[i] = t
 
 
 __all__ = ["LineParams", "CameraParams", "Line", "make_line", "make_texture", "paint_field", "Renderer",
