@@ -21,7 +21,7 @@ import gymnasium
 import tasks  # noqa: F401  (registers the environments)
 
 from ..registry import make_controller
-from .evolve import EvolutionParams, evolve, evolve_plan, harden, validate_plan
+from .evolve import EvolutionParams, _apply, evolve, evolve_plan, harden, validate_plan
 
 
 def tune(controller: str = "classical", trials: int = 40, seed: int = 0, harden_rounds: int = 6, plan_trials: int = 30,
@@ -40,6 +40,9 @@ def tune(controller: str = "classical", trials: int = 40, seed: int = 0, harden_
         _, knobs, hist_v = validate_plan(env3, driver, knobs, rounds=harden_rounds, episodes=harden_episodes, log=log)
     base = driver.profile.copy()
     hist, hh = [], []
+    if trials and not hist_v:   # started from a given profile: validate it the same way, for the comparison
+        _, hist_v = harden(env3, driver, rounds=1, episodes=harden_episodes, params=params, log=log)
+        _apply(driver, base)
     if trials:               # stage 2: the rule on every segment; kept only if it validates and is faster
         best, hist = evolve(env, driver, trials=trials, seed=seed, params=params, progress=progress, log=log)
         refined, hh = harden(env3, driver, rounds=1, episodes=harden_episodes, params=params, log=log)
