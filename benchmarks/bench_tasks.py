@@ -10,7 +10,8 @@ Lines:
 - ``eval``: one per (task, controller): ``snn task eval``'s keys (success_pct, mean_lap_s or
   mean_abs_lateral_error, control_hz, cpu_pct_of_one_core, sim_speed_x_realtime) plus the report's
   extras (crashes, flying laps, ...); CPU figures are thread CPU time (other processes on the machine do
-  not count), ``wall_x_realtime`` is the same run by the wall clock;
+  not count), ``process_cpu_x_realtime`` the simulated time over the process's CPU time for the whole
+  evaluation (controller, env and runner), ``wall_x_realtime`` the same run by the wall clock;
 - ``races``: the spiking and the classical driver each raced against the "human" on the same seeds
   (win_pct), and the spiking driver's mean lap time over the classical's (``lap_ratio``);
 - ``line_ratio``: the spiking follower's mean absolute lateral error over the classical's;
@@ -37,12 +38,13 @@ from tasks.envs.runner import evaluate  # noqa: E402
 
 
 def _eval(task, controller, episodes, seed, records):
-    w0 = time.perf_counter()
+    w0, p0 = time.perf_counter(), time.process_time()
     out = evaluate(task, controller, episodes=episodes, seed=seed, records=records)
-    wall = time.perf_counter() - w0
+    wall, proc = time.perf_counter() - w0, time.process_time() - p0
     sim = sum(r.sim_s for r in records)
     extra = out.pop("extra")
-    row = {"name": "eval", **out, "wall_x_realtime": round(sim / wall, 2), "load": os.getloadavg()[0]}
+    row = {"name": "eval", **out, "wall_x_realtime": round(sim / wall, 2),
+           "process_cpu_x_realtime": round(sim / proc, 2), "load": os.getloadavg()[0]}
     row.update({k: v for k, v in extra.items() if not isinstance(v, list)})
     print(json.dumps(row), flush=True)
     return out
@@ -72,10 +74,10 @@ def env_step(seconds: float):
         dvs += time.thread_time() - c
         return r
     cam.advance = timed
-    c0 = time.thread_time()
+    c0, p0 = time.thread_time(), time.process_time()
     for _ in range(n):
         env.step(np.array([0.8, 0.0], np.float32))
-    total = time.thread_time() - c0
+    total, proc = time.thread_time() - c0, time.process_time() - p0
     cam.advance = adv
     sim = n * u.dt
     replay = gymnasium.make("mahowald/SlotCar-v0").unwrapped
@@ -92,6 +94,7 @@ def env_step(seconds: float):
     offline = time.thread_time() - c1
     print(json.dumps({"name": "env_step", "env": "SlotCar-v0", "simulated_s": round(sim, 3),
                       "cpu_s_per_sim_s": round(total / sim, 4), "sim_speed_x_realtime": round(sim / total, 2),
+                      "process_cpu_x_realtime": round(sim / proc, 2),
                       "dvs_share_pct": round(100 * dvs / total, 1), "camera_samples_per_step": cam.samples / n,
                       "peer_offline_simulate_x_realtime": round(sim / offline, 2), "peer_events": len(ev),
                       "load": os.getloadavg()[0]}), flush=True)

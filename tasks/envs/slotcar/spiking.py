@@ -184,12 +184,12 @@ class SpikingDriver(Controller):
     def act(self, obs, info):
         p = self.params
         t_end = feed_obs(self.engine, obs, info)
-        v = self.drive(t_end)
-        if v[2] < p.lost_below:
+        v0, v1, v2 = self.drive(t_end).tolist()      # Python floats: no numpy scalars per step
+        if v2 < p.lost_below:
             return np.array([p.start_throttle, 0.0], np.float32)
-        thr = min(1.0, max(0.0, float(v[0] / v[2])))
-        brk = float(v[1] / v[2]) > 0.5
-        return np.array([0.0 if brk else thr, 1.0 if brk else 0.0], np.float32)
+        if v1 / v2 > 0.5:
+            return np.array([0.0, 1.0], np.float32)
+        return np.array([min(1.0, max(0.0, v0 / v2)), 0.0], np.float32)
 
     def to_nir(self):
         """The network as a ``nir.NIRGraph`` (every node plain NIR)."""

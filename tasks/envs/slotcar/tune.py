@@ -62,7 +62,7 @@ def tune(controller: str = "classical", trials: int = 40, seed: int = 0, harden_
     return result
 
 
-def tune_clone(episodes: int = 3, seed: int = 500, brake_lead_steps: int = 3, throttle_margin_steps: int = 3,
+def tune_clone(episodes: int = 3, seed: int = 500, brake_lead_steps: int = 2, throttle_margin_steps: int = 2,
                harden_rounds: int = 3, harden_episodes: int = 10, teacher_plan: tuple | None = (14.5, 0.905),
                out_dir: str | None = None, env_kwargs: dict | None = None, log=print) -> dict:
     """The spiking driver's read-out cloned from the classical driver, then validated (``harden``: brake
