@@ -51,7 +51,7 @@ class PixelArray:
         self.lraw = np.zeros(n)                        # log level at each pixel's last update ...
         self.tlast = np.zeros(n)                       # ... and that update's time (us)
         self._due = np.zeros(n, np.int64)
-        self._t_due = np.full(n, -1e300)             # when each pixel's leak may fire (leak_due_times)
+        self._t_due = np.full(n, -1e300)             # when each pixel's leak may fire (kernels._due_time)
         self.blind = np.full(n, kernels.NO_BLIND)
         self._no_due = np.empty(0)
         self._committed = False

@@ -190,7 +190,7 @@ def due_pixels(t, t_due, lraw, lnew, tlast, leak, t_origin, ref, blind, con, cof
     ``out``; returns how many. Candidates come from ``t_due``;
     for a pixel that is not refractory the test is ``_quiet``'s (a candidate that passes it gets its
     ``t_due`` refreshed); a refractory one is due at its ``t_due`` (its reset at wake-up, then the ramp).
-    A catch-up of every pixel to ``t`` (``count_crossings`` / ``fill_crossings`` over all pixels with
+    A catch-up of every pixel to ``t`` (``crossings`` over all pixels with
     ``t0 = t1 = t``) changes the others' state only by bookkeeping that changes nothing later (a ramp is
     the same ramp split anywhere; a wake-up resets the reference to the level at the wake-up time, when
     ever it is done), so catching up the listed pixels alone gives the same events for a read of one
