@@ -197,4 +197,19 @@ def feed_obs(engine, obs, info) -> float:
     return t_end
 
 
-__all__ = ["EventCamera", "events_from_obs", "obs_event_view", "feed_obs", "OBS_TYPES", "EVENT_COLUMNS"]
+def warm_up(engine, readout: str) -> None:
+    """Compile ``engine``'s kernels for the loop before it runs: an ON event at every pixel fed as the
+    loop feeds them (``feed_obs``: spikes and read-out happen), a step without events, a read of ``readout``'s potential, then ``engine.reset()``.
+    numba compiles on first use (tens of seconds for the exact engine when its cache is cold, e.g. after
+    any source change: ``encoders._numba_cache``); without this the first control steps paid for it and
+    ``cpu_pct_of_one_core`` counted it as control. Spiking controllers call it when they are built."""
+    h, w = engine.input_shape[-2:]
+    y, x = np.divmod(np.arange(h * w, dtype=np.int64), w)
+    rows = np.stack([np.full(h * w, 500, np.int64), x, y, np.ones(h * w, np.int64)], axis=1)   # every pixel ON
+    feed_obs(engine, {"events": rows, "count": np.int64(len(rows))}, {"t": 1e-3})   # spikes, read-out
+    feed_obs(engine, {"events": rows, "count": np.int64(0)}, {"t": 2e-3})
+    engine.potential(readout, t=2e3)
+    engine.reset()
+
+
+__all__ = ["EventCamera", "events_from_obs", "obs_event_view", "feed_obs", "warm_up", "OBS_TYPES", "EVENT_COLUMNS"]

@@ -33,7 +33,7 @@ import numpy as np
 
 import snn
 
-from ..camera import feed_obs
+from ..camera import feed_obs, warm_up
 from ..controller import Controller
 
 
@@ -101,6 +101,7 @@ class SpikingLineFollower(Controller):
         self.params = params or SpikingLineParams()
         self.net = build_network(width, height, self.params)
         self.engine = EventEngine(self.net, t0=0)   # at rest at the env's t = 0
+        warm_up(self.engine, "motor")                 # JIT before the loop, not in its first steps
 
     def reset(self, env, seed=None) -> None:
         self.engine.reset()

@@ -45,9 +45,8 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 import snn
-from encoders.events import EVENT_DTYPE
 
-from ..camera import feed_obs
+from ..camera import feed_obs, warm_up
 from ..controller import Controller
 from .classical import ThrottleProfile, default_profile_path
 from .track import Track
@@ -146,7 +145,7 @@ class SpikingDriver(Controller):
             k = int(round(self.place_lead_m / track.length_m * self.n_segments))
             profile = ThrottleProfile(np.roll(c.throttle, -k), np.roll(c.brake, -k))
         self.set_profile(profile)
-        self._ev = np.empty(0, EVENT_DTYPE)
+        warm_up(self.engine, "drive")                 # JIT before the loop, not in its first steps
 
     def set_profile(self, profile: ThrottleProfile) -> None:
         """New read-out weights (the network is rebuilt and recompiled)."""
