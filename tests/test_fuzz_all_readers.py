@@ -5,7 +5,7 @@ import warnings
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 import encoders
@@ -32,7 +32,9 @@ def _read(path, name):
             return None
     assert rec.events.dtype == encoders.EVENT_DTYPE
     # time-ordered, except where a backward step was confirmed by the events after it (kept and reported)
-    assert np.count_nonzero(np.diff(rec.events["t"]) < 0) == rec.meta.get("time_reset_count", 0)
+    # (compared, not np.diff: a mutated int64 time near +-2**63 makes the difference wrap)
+    t = rec.events["t"]
+    assert np.count_nonzero(t[1:] < t[:-1]) == rec.meta.get("time_reset_count", 0)
     return rec
 
 
@@ -52,6 +54,7 @@ def test_random_bytes(cls, data, tmp_path):
 @pytest.mark.parametrize("name", sorted(SEEDS))
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(cut=st.floats(0.0, 1.0), flips=st.lists(st.tuples(st.floats(0.0, 1.0), st.integers(0, 255)), max_size=12))
+@example(cut=0.9168816279843142, flips=[(0.53125, 222)])    # dvxplorer.aedat4: times near -2**63 (diff wraps)
 def test_mutated_real_files(name, cut, flips, tmp_path):
     src = DATA / SEEDS[name]
     if not src.exists():

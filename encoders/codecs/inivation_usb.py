@@ -620,7 +620,7 @@ MAX_DEVICE_TIME_US = 1 << 40   # 12.7 days: a device clock, not an epoch time
 
 
 def _check_times(t, name):
-    if len(t) and (t[0] < 0 or np.any(np.diff(t) < 0)):
+    if len(t) and (t[0] < 0 or np.any(t[1:] < t[:-1])):
         raise ValueError(f"{name} encoder needs time-ordered items with t >= 0 (device time, us)")
     if len(t) and t[-1] >= MAX_DEVICE_TIME_US:
         raise ValueError(f"{name} encoder: time {int(t[-1])} us is not a device time (rebase the recording "
