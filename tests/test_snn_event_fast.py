@@ -176,6 +176,22 @@ def test_small_live_feeds_equal_one_run():
     assert live.counts == ref_eng.counts
 
 
+def test_run_equals_feed_then_flush_on_both_sides_of_the_last_event():
+    """``run(chunk, until_t)`` (one kernel pass when ``until_t`` is at or after the chunk's last event) gives
+    ``feed(chunk)`` + ``flush(until_t)``'s spikes, potentials and counts; so does an ``until_t`` before it."""
+    rng = np.random.default_rng(9)
+    net = _input_conv_net(rng, "conv")
+    t = np.sort(rng.integers(1, 20_000, 2000))
+    ev = make_events(t, rng.integers(0, 13, t.size), rng.integers(0, 11, t.size), rng.integers(0, 2, t.size))
+    for cut, until in ((1000, 10_000.25), (1000, float(t[999]) - 500), (2000, 25_000)):
+        a, b = EventEngine(net, t0=0), EventEngine(net, t0=0)
+        got = a.run(ev[:cut], until_t=until)
+        want = np.concatenate([b.feed(ev[:cut]), b.flush(until)])
+        np.testing.assert_array_equal(got, want)
+        np.testing.assert_array_equal(a.potential("1", t=25_000), b.potential("1", t=25_000))
+        assert a.counts == b.counts
+
+
 def test_input_group_loop_on_grid_matches_the_clocked_engine():
     """The benchmark's network with inputs on a 1 ms grid: the exact engine's spikes are the clocked
     engine's (dyadic weights: sums exact in any order; LIF without input has no sub-step dynamics)."""

@@ -177,7 +177,17 @@ class EventEngine:
         return eio.concat_records(self._flush(until_t), SPIKE_DTYPE)
 
     def run(self, events, until_t: float | None = None) -> np.ndarray:
-        """``feed(events)`` then ``flush(until_t)``; returns all the spikes."""
+        """``feed(events)`` then ``flush(until_t)``; returns all the spikes. (Exact mode, ``until_t`` at or
+        after the chunk's last event: one pass of the kernel instead of two, the same spikes: a live
+        controller's step.)"""
+        if until_t is not None and self.mode == "exact":
+            self._enqueue(events)
+            if self._origin is not None and self._pending_t.size:
+                rel = _rel_ps(until_t, self._origin)
+                if rel >= int(self._pending_t[-1]):
+                    return eio.concat_records(self._advance(rel, inclusive=True), SPIKE_DTYPE)
+            chunks = self._advance(int(self._pending_t[-1]), inclusive=False) if self._pending_t.size else []
+            return eio.concat_records(chunks + self._flush(until_t), SPIKE_DTYPE)
         return eio.concat_records(self._feed(events) + self._flush(until_t), SPIKE_DTYPE)
 
     def _feed(self, events) -> list:
