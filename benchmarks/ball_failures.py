@@ -23,13 +23,12 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import pickle
 
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
-from sweep_ball_ekf import record  # noqa: E402
+from sweep_ball_ekf import recorded  # noqa: E402
 from tasks.ball.quadrotor import QuadState, advance, dodge_command, positions, thrust_command  # noqa: E402
 from tasks.ball.report import make_controller  # noqa: E402
 from tasks.envs.ball_dodge import BallDodgeEnv  # noqa: E402
@@ -96,16 +95,7 @@ def main(argv=None):
     args = ap.parse_args(argv)
     env = BallDodgeEnv()
     seeds = list(range(args.seed, args.seed + args.throws))
-    path = os.path.join(args.cache, f"throws_{args.seed}_{args.throws}.pkl") if args.cache else None
-    if path and os.path.exists(path):
-        with open(path, "rb") as f:
-            recs = pickle.load(f)
-    else:
-        recs = record(env, seeds)
-        if path:
-            os.makedirs(args.cache, exist_ok=True)
-            with open(path, "wb") as f:
-                pickle.dump(recs, f)
+    recs = recorded(env, seeds, args.cache)
     throws, latest = {}, {}
     for r in recs:
         env.reset(seed=r["seed"])

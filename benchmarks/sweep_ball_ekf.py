@@ -56,6 +56,22 @@ def record(env, seeds):
     return out
 
 
+def recorded(env, seeds, cache=None):
+    """``record(env, seeds)``, kept in (and read back from) ``cache/throws_<first>_<n>.pkl`` when a cache
+    folder is given."""
+    path = os.path.join(cache, f"throws_{seeds[0]}_{len(seeds)}.pkl") if cache and seeds else None
+    if path and os.path.exists(path):
+        with open(path, "rb") as f:
+            return pickle.load(f)
+    recs = record(env, seeds)
+    if path:
+        os.makedirs(cache, exist_ok=True)
+        with open(path + ".partial", "wb") as f:
+            pickle.dump(recs, f)
+        os.replace(path + ".partial", path)
+    return recs
+
+
 def replay(env, ctl, recs):
     """The decisions of ``ctl`` on recorded throws: [(would_hit, label, decision_ms)], as ``Dodger.observe``
     makes them in the loop (a miss stands until a hit; the replay stops at a hit, which is final)."""
@@ -93,16 +109,7 @@ def main(argv=None):
     args = ap.parse_args(argv)
     env = BallDodgeEnv()
     seeds = list(range(args.seed, args.seed + args.throws))
-    path = os.path.join(args.cache, f"throws_{args.seed}_{args.throws}.pkl") if args.cache else None
-    if path and os.path.exists(path):
-        with open(path, "rb") as f:
-            recs = pickle.load(f)
-    else:
-        recs = record(env, seeds)
-        if path:
-            os.makedirs(args.cache, exist_ok=True)
-            with open(path, "wb") as f:
-                pickle.dump(recs, f)
+    recs = recorded(env, seeds, args.cache)
     print(json.dumps({"case": "ekf", "param": "defaults", **score(replay(env, EKFDodger(env), recs))}), flush=True)
     for group, params in SWEEP.items():
         for name, values in params.items():
